@@ -275,6 +275,11 @@ def _n_off(masks: np.ndarray) -> int:
     return sum(map(int.bit_count, masks.tolist()))
 
 
+def _present(states: Sequence[HouseState]) -> np.ndarray:
+    """Every house's loads as a mask (bit i = the house has an i-th curtailable load)."""
+    return np.array([(1 << len(s._mw)) - 1 for s in states], dtype=np.int64)
+
+
 def _check_houses(states: Sequence[HouseState]) -> list[int]:
     houses = [s.house for s in states]
     if len(set(houses)) != len(houses):
@@ -286,7 +291,9 @@ def _check_houses(states: Sequence[HouseState]) -> list[int]:
     return houses
 
 
-def curtail(states: Sequence[HouseState], limit_w: float, rotation: int = 0) -> Curtailment:
+def curtail(
+    states: Sequence[HouseState], limit_w: float, rotation: int = 0, *, hold_idle: bool = False
+) -> Curtailment:
     """The bottom-layer rule: the fewest curtailable loads off, in the global shed order, so
     that the cluster's demand fits ``limit_w`` (all of them off if it cannot fit).
 
@@ -294,6 +301,12 @@ def curtail(states: Sequence[HouseState], limit_w: float, rotation: int = 0) -> 
     kept = the cluster's demand less the first N_off demanded loads of the global order:
     rank first (each house's first-shed load before any second-shed load), then house
     place in ``states`` rotated by ``rotation`` (place ``rotation mod n`` first).
+
+    The masks hold the demanded loads of that prefix of the order; with ``hold_idle`` they
+    hold every load of the prefix, idle ones too (the paper's P^s_e := 0 for every
+    ch <= N_off): an idle load held costs its user nothing now and cannot come on before the
+    next decision, so the cluster does not drift over its limit in between. ``n_off`` and the
+    powers are the same either way.
     """
     if isinstance(states, HouseState):
         raise AlgorithmError("curtail takes a sequence of HouseState, not one")
@@ -314,8 +327,11 @@ def curtail(states: Sequence[HouseState], limit_w: float, rotation: int = 0) -> 
     rot %= len(states)
     cut = _full_cut(table, limit_mw, rot)
     masks = _masks(table[:, 1], cut.k, rot)
+    n_off = _n_off(masks)
+    if hold_idle:
+        masks = _masks(_present(states), cut.k, rot)
     return Curtailment(
-        n_off=_n_off(masks),
+        n_off=n_off,
         masks=dict(zip(houses, masks.tolist(), strict=True)),
         served_w=(cut.demand_mw - cut.off_mw) / 1000,
         curtailed_w=cut.off_mw / 1000,
@@ -336,7 +352,15 @@ class IterativeCut:
 
     _MAX_WALK = 256  # steps; past this the full computation (about 100 us) is cheaper
 
-    def __init__(self, states: Sequence[HouseState], limit_w: float, rotation: int = 0) -> None:
+    def __init__(
+        self,
+        states: Sequence[HouseState],
+        limit_w: float,
+        rotation: int = 0,
+        *,
+        hold_idle: bool = False,
+    ) -> None:
+        self.hold_idle = hold_idle
         try:
             states = list(states)  # type: ignore[call-overload]
         except TypeError:
@@ -410,18 +434,19 @@ class IterativeCut:
         self._n_off += (state._bits & low).bit_count() - (old._bits & low).bit_count()
         if not self._walk():
             self._full()
-        return state._bits & ((1 << self._ranks_off(j)) - 1)
+        return self._mask(j)
 
     def mask(self, house: int) -> int:
         """The hold mask of ``house`` under the current cut."""
         j = self._index.get(house)
         if j is None:
             raise AlgorithmError(f"house {house} is not in this cluster")
-        return self._states[j]._bits & ((1 << self._ranks_off(j)) - 1)
+        return self._mask(j)
 
     def result(self) -> Curtailment:
         """Every house's mask under the current cut, as `curtail` gives it."""
-        masks = _masks(self._bits, self._k, self._rot)
+        held = _present(self._states) if self.hold_idle else self._bits
+        masks = _masks(held, self._k, self._rot)
         return Curtailment(
             self._n_off,
             dict(zip(self._houses, masks.tolist(), strict=True)),
@@ -431,6 +456,11 @@ class IterativeCut:
         )
 
     # -- inside ----------------------------------------------------------------------------
+    def _mask(self, j: int) -> int:
+        s = self._states[j]
+        held = (1 << len(s._mw)) - 1 if self.hold_idle else s._bits
+        return held & ((1 << self._ranks_off(j)) - 1)
+
     def _ranks_off(self, j: int) -> int:
         """How many of house j's shed ranks lie at or before the cut."""
         r_cut, q_cut = divmod(self._k, self._n)  # k = -1 gives r_cut = -1, q_cut = n - 1

@@ -3,7 +3,8 @@
 The controller owns its cluster's superframe (guaranteed time slots in round robin, uplink and
 downlink equal). It keeps the latest meter report of every child house and applies the paper's
 rule (``devices.algorithms.curtail``): the fewest lowest-priority loads off so that the
-cluster's demand fits its limit; every other load is released.
+cluster's demand fits its limit; every other load is released. With ``hold_idle`` the idle
+loads of the shed prefix are held too, so that none comes on between two decisions.
 
   baseline   all uplinks, then one decision, then all downlinks (section 2.2);
   iterative  child by child: each report is answered in the next slot from the cut kept up
@@ -62,6 +63,7 @@ class ClusterController(Node):
         downlink: str = "on_change",
         keepalive_cycles: int | None = None,
         unheard: str = "estimate",
+        hold_idle: bool = False,
     ) -> None:
         super().__init__(name, address, position, rng)
         self.cluster = cluster
@@ -90,8 +92,11 @@ class ClusterController(Node):
         self.reported_held = dict.fromkeys(self.houses, 0)  # hold flags of the latest report
         self.last_command = dict.fromkeys(self.houses, -(10**9))  # cycle of the last command
         self.commands = 0
+        self.hold_idle = hold_idle
         self.cut = (
-            IterativeCut(list(self.states.values()), limit_w) if algorithm == "iterative" else None
+            IterativeCut(list(self.states.values()), limit_w, hold_idle=hold_idle)
+            if algorithm == "iterative"
+            else None
         )
         self.seq = 0
         self.reports = 0
@@ -127,7 +132,12 @@ class ClusterController(Node):
     def decide(self, cycle: int) -> None:
         """Baseline: one decision from every latest report, then every command in its slot."""
         self.estimate_unheard()
-        result = curtail(list(self.states.values()), self.current_limit(), rotation=cycle)
+        result = curtail(
+            list(self.states.values()),
+            self.current_limit(),
+            rotation=cycle,
+            hold_idle=self.hold_idle,
+        )
         self.decisions += 1
         loop = self.radio.medium.loop
         frame = self.superframe

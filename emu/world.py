@@ -271,6 +271,7 @@ def build_world(
             on_limit=recorder.set_cluster_limit,
             downlink=topology.downlink,
             unheard=topology.unheard,
+            hold_idle=topology.hold_idle and houses_cfg.command_semantics == "hold",
             keepalive_cycles=(
                 max(1, houses_cfg.command_timeout_periods - 1)
                 if houses_cfg.fallback == "release"

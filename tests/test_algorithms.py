@@ -125,6 +125,47 @@ def test_conservation_and_high_priority_untouched(states, frac, rotation):
         assert got.masks[s.house] & ~demanded_bits == 0  # only demanded loads, within the house
 
 
+def full_order(states, rotation):
+    """Every curtailable load, idle or not, as (house, bit), in the global shed order."""
+    n = len(states)
+    loads = [
+        ((i, (j - rotation) % n), s.house, i)
+        for j, s in enumerate(states)
+        for i in range(len(s.loads_w))
+    ]
+    return [(h, i) for _, h, i in sorted(loads)]
+
+
+@given(cluster(), limit_frac, st.integers(-20, 20))
+def test_hold_idle_holds_the_whole_prefix_of_the_shed_order(states, frac, rotation):
+    """The paper's P^s_e := 0 for every ch <= N_off: every load of the order up to the last
+    one switched off is held, idle or not; the loads switched off and the powers are the
+    same as without ``hold_idle``."""
+    limit = round(frac * demand_of(states))
+    running = curtail(states, limit, rotation)
+    got = curtail(states, limit, rotation, hold_idle=True)
+    _, off, feasible = reference(states, limit, rotation)
+    order = full_order(states, rotation)
+    if not feasible:  # every load off, idle ones too
+        prefix = set(order)
+    elif off:
+        last = max(order.index(load) for load in off)
+        prefix = set(order[: last + 1])
+    else:
+        prefix = set()
+    assert off_set(got.masks) == prefix
+    assert (got.n_off, got.served_w, got.curtailed_w, got.feasible) == (
+        running.n_off,
+        running.served_w,
+        running.curtailed_w,
+        running.feasible,
+    )
+    for s in states:
+        demanded_bits = sum(1 << i for i, d in enumerate(s.demanded) if d)
+        assert got.masks[s.house] & demanded_bits == running.masks[s.house]
+        assert got.masks[s.house] >> len(s.loads_w) == 0  # only loads the house has
+
+
 def test_no_overload_releases_every_held_load():
     states = [HouseState(h, 1500.0, (LAMP, TV), (True, True)) for h in range(3)]
     got = curtail(states, 4500.0)
@@ -207,10 +248,19 @@ def test_equal_powers_per_rank_make_n_off_rotation_invariant_and_rotate_the_burd
 
 
 @settings(max_examples=60)
-@given(st.data(), cluster(), limit_frac, st.integers(0, 20), st.sampled_from([0, 2, 256]))
-def test_iterative_answers_equal_the_full_computation(data, states, frac, rotation, max_walk):
+@given(
+    st.data(),
+    cluster(),
+    limit_frac,
+    st.integers(0, 20),
+    st.sampled_from([0, 2, 256]),
+    st.booleans(),
+)
+def test_iterative_answers_equal_the_full_computation(
+    data, states, frac, rotation, max_walk, hold_idle
+):
     limit = round(frac * demand_of(states))
-    cut = IterativeCut(states, limit, rotation)
+    cut = IterativeCut(states, limit, rotation, hold_idle=hold_idle)
     cut._MAX_WALK = max_walk  # 0 and 2 exercise the fallback to the full computation
     for _ in range(data.draw(st.integers(1, 12))):
         action = data.draw(st.sampled_from(["report"] * 4 + ["limit", "rotation"]))
@@ -223,8 +273,9 @@ def test_iterative_answers_equal_the_full_computation(data, states, frac, rotati
         else:
             h = data.draw(st.sampled_from([s.house for s in states]))
             mask = cut.update(data.draw(house(h)))
-            assert mask == curtail(cut.states, limit, rotation).masks[h] == cut.mask(h)
-        full = curtail(cut.states, limit, rotation)
+            expected = curtail(cut.states, limit, rotation, hold_idle=hold_idle).masks[h]
+            assert mask == expected == cut.mask(h)
+        full = curtail(cut.states, limit, rotation, hold_idle=hold_idle)
         assert cut.result() == full
         assert (cut.n_off, cut.feasible) == (full.n_off, full.feasible)
         assert cut.served_w == full.served_w and cut.curtailed_w == full.curtailed_w

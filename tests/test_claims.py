@@ -5,6 +5,12 @@ how fast demand changes (a house switches something every couple of minutes). A 
 variant keeps that ratio if the users switch 11 times faster: t0 and the holding times shrink
 together. So these runs are 500 houses (or 50), 300 s, appliances' holding times x 0.09:
 the same claims as the one-hour, 5000-house runs, at a hundredth of the cost.
+
+What the variants do not keep is the noise: a 50-house system's consumption jumps by 17 W per
+house when one air conditioner switches, ten times a 500-house one's relative share. So the
+star's growth is judged as in Fig. Cen, by how far its mean consumption sits over the limit,
+which noise does not bias; overload (the mean of the positive excess, Fig. Ove) compares the
+500-house networks, whose noise is the same.
 """
 
 import pytest
@@ -57,15 +63,16 @@ def overload(tmp_path, kind, clusters, houses, semantics):
     )
     summary = run_scenario(s, tmp_path / f"{kind}{clusters}-{houses}-{semantics}").summary
     assert summary["mean_demand_w_per_house"] > 1150  # peak hour: demand over the limit
-    return summary["overload_w_per_house"]
+    excess = summary["mean_power_w_per_house"] - summary["limit_w_per_house"]
+    return summary["overload_w_per_house"], excess
 
 
 @pytest.mark.parametrize("semantics", ["hold", "override"])
 def test_distributed_beats_centralized_and_smaller_clusters_beat_larger(tmp_path, semantics):
-    nine = overload(tmp_path, "distributed", 9, 500, semantics)
-    four = overload(tmp_path, "distributed", 4, 500, semantics)
-    star = overload(tmp_path, "centralized", 1, 500, semantics)
-    small_star = overload(tmp_path, "centralized", 1, 50, semantics)
+    nine, _ = overload(tmp_path, "distributed", 9, 500, semantics)
+    four, _ = overload(tmp_path, "distributed", 4, 500, semantics)
+    star, star_excess = overload(tmp_path, "centralized", 1, 500, semantics)
+    _, small_star_excess = overload(tmp_path, "centralized", 1, 50, semantics)
     assert nine < 0.01 * 1080  # 9 clusters: within 1 % of the limit
     assert nine < four < star  # the larger the cluster, the worse (Fig. Ove, Fig. Cen)
-    assert small_star < star  # the star degrades as it grows (Fig. Cen)
+    assert small_star_excess < star_excess  # the star degrades as it grows (Fig. Cen)

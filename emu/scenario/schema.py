@@ -255,6 +255,13 @@ class Topology(_Model):
         "traffic is light outside overload); `always`: a command in every downlink slot. "
         "The slots are reserved either way (ours).",
     )
+    hold_idle: bool = Field(
+        True,
+        description="A controller holds every load of the shed prefix, idle ones too (the "
+        "paper's P^s_e := 0 for all ch <= N_off), so that none comes on before the next "
+        "decision; `false`: only the loads wanted on. Under `override` semantics an idle "
+        "load cannot be held (its user's switch-on wins), so only wanted loads are.",
+    )
     unheard: Literal["estimate", "ignore"] = Field(
         "estimate",
         description="How a controller counts a house it has never heard from (out of radio "
