@@ -57,6 +57,12 @@ def validate(scenario: str) -> None:
     help="Pace the run at X times real time (default: as fast as possible).",
 )
 @click.option("--trace/--no-trace", default=None, help="Write trace.pcap (default: scenario's).")
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    help="Processes that run the clusters (default: one per core, at most one per cluster). "
+    "The results do not depend on it.",
+)
 def run(
     scenario: str,
     out: str | None,
@@ -64,20 +70,27 @@ def run(
     duration: float | None,
     speed: float | None,
     trace: bool | None,
+    workers: int | None,
 ) -> None:
     """Run a scenario and write its results directory.
 
     The directory holds scenario.yaml (resolved), summary.json, Parquet tables and, with
     --trace, trace.pcap. Ctrl-C stops the run and keeps what was written.
     """
-    from emu.runner import run_scenario
+    from emu.runner import default_workers, run_scenario
 
     if speed is not None and speed <= 0:
         _fail(f"--speed: must be > 0, got {speed}")
     loaded = _load(scenario, **{"seed": seed, "duration_s": duration, "output.trace": trace})
     out_dir = Path(out or loaded.results_dir)
     with _progress(loaded.duration_s) as progress:
-        outcome = run_scenario(loaded, out_dir, speed=speed, progress=progress)
+        outcome = run_scenario(
+            loaded,
+            out_dir,
+            speed=speed,
+            progress=progress,
+            workers=workers or default_workers(loaded),
+        )
     summary = outcome.summary
     click.echo(
         f"{'interrupted' if outcome.interrupted else 'done'}: {summary['emulated_s']:.0f} s "

@@ -6,7 +6,10 @@ integrals here are exact sums over the changes, not approximations from samples.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 
 @dataclass(slots=True)
@@ -49,3 +52,55 @@ class PowerLedger:
 
     def mean(self, integral_j: float) -> float:
         return integral_j / self.elapsed_s if self.elapsed_s > 0 else 0.0
+
+
+def system_ledger(
+    initial_w: tuple[float, float],
+    changes: Sequence[np.ndarray],
+    limits: Sequence[tuple[float, float]],
+    t_end: float,
+) -> PowerLedger:
+    """The whole system's ledger from the change logs of the shards of a run.
+
+    initial_w: (demand, consumed) of the system at t = 0; changes: per shard, rows
+    (t, d_demand_w, d_consumed_w) in time order; limits: (t, limit_w) from t = 0, in time
+    order. Powers are summed in integer milliwatts, so the state after every instant is exact
+    and the answer does not depend on how the houses were split (nor on the order of changes
+    at the same instant); the integrals are then taken over the distinct instants.
+    """
+    rows = np.concatenate([np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in changes])
+    rows = rows[np.argsort(rows[:, 0], kind="stable")]
+    t = rows[:, 0]
+    demand = _mw(initial_w[0]) + np.cumsum(np.rint(rows[:, 1] * 1000).astype(np.int64))
+    consumed = _mw(initial_w[1]) + np.cumsum(np.rint(rows[:, 2] * 1000).astype(np.int64))
+    last = np.ones(len(t), dtype=bool)  # the last change of each instant: the state after it
+    last[:-1] = t[1:] != t[:-1]
+    t, demand, consumed = t[last], demand[last], consumed[last]
+    limit_t = np.array([lt for lt, _ in limits], dtype=np.float64)
+    limit_w = np.array([lw for _, lw in limits], dtype=np.float64)
+    grid = np.unique(np.concatenate(([0.0, t_end], t, limit_t)))
+    grid = grid[(grid >= 0.0) & (grid <= t_end)]
+    start, dt = grid[:-1], np.diff(grid)
+    k = np.searchsorted(t, start, side="right") - 1  # the last change at or before each start
+    on_d = np.where(k >= 0, demand[np.maximum(k, 0)], _mw(initial_w[0])) / 1000
+    on_c = np.where(k >= 0, consumed[np.maximum(k, 0)], _mw(initial_w[1])) / 1000
+    on_l = limit_w[np.maximum(np.searchsorted(limit_t, start, side="right") - 1, 0)]
+    excess = on_c - on_l
+    over = excess > 0.0
+    final = len(t) - 1
+    return PowerLedger(
+        t=float(t_end),
+        consumed_w=(consumed[final] if final >= 0 else _mw(initial_w[1])) / 1000,
+        demand_w=(demand[final] if final >= 0 else _mw(initial_w[0])) / 1000,
+        limit_w=float(on_l[-1]) if len(on_l) else float(limit_w[0]),
+        consumed_j=float(np.sum(on_c * dt)),
+        demand_j=float(np.sum(on_d * dt)),
+        limit_j=float(np.sum(on_l * dt)),
+        overload_j=float(np.sum(np.where(over, excess, 0.0) * dt)),
+        over_limit_s=float(np.sum(np.where(over, dt, 0.0))),
+        elapsed_s=float(np.sum(dt)),
+    )
+
+
+def _mw(p_w: float) -> int:
+    return int(round(p_w * 1000))

@@ -31,7 +31,12 @@ HOUSE_SCHEMA = pa.schema(
 
 
 class PowerRecorder:
-    """The houses' listener. Cluster ledgers are indexed by cluster; ``total`` is the system."""
+    """The houses' listener. Cluster ledgers are indexed by cluster; ``total`` is the sum of
+    the houses it listens to (the system, unless the run is split into shards).
+
+    It also logs every change as (t, d_demand_w, d_consumed_w) in ``changes``, from which
+    the system's exact totals are rebuilt when a run's clusters are spread over several
+    loops (`emu.metrics.system_ledger`)."""
 
     def __init__(
         self,
@@ -41,10 +46,17 @@ class PowerRecorder:
         total_limit_w: float,
         results: ResultsDir | None,
         record_houses: bool,
+        *,
+        sample_total: bool = True,
     ) -> None:
         self.cluster_of = list(cluster_of)
         self.clusters = [PowerLedger(0.0, 0.0, 0.0, limit) for limit in cluster_limits_w]
         self.total = PowerLedger(0.0, 0.0, 0.0, total_limit_w)
+        # The clusters whose houses it listens to, the only ones it samples.
+        self.own = sorted({self.cluster_of[house.index] for house in houses})
+        self.sample_total = sample_total
+        self.changes: list[tuple[float, float, float]] = []
+        self._sampled = -1.0
         for house in houses:
             ledger = self.clusters[self.cluster_of[house.index]]
             ledger.demand_w += house.demand_w
@@ -52,8 +64,10 @@ class PowerRecorder:
             self.total.demand_w += house.demand_w
             self.total.consumed_w += house.consumed_w
             house.listener = self
-        self.curtailed_j = [0.0] * len(houses)  # per house, for fairness
-        self._curtail_since = [0.0] * len(houses)
+        self.initial = (self.total.demand_w, self.total.consumed_w)
+        n = len(self.cluster_of)
+        self.curtailed_j = [0.0] * n  # per house (0 for houses not listened to), for fairness
+        self._curtail_since = [0.0] * n
         self._houses = houses
         self.power = results.table("power", POWER_SCHEMA) if results else None
         self.house_rows = (
@@ -66,6 +80,7 @@ class PowerRecorder:
     def house_changed(self, house: House, t: float, d_demand_w: float, d_consumed_w: float) -> None:
         self.clusters[self.cluster_of[house.index]].change(t, d_demand_w, d_consumed_w)
         self.total.change(t, d_demand_w, d_consumed_w)
+        self.changes.append((t, d_demand_w, d_consumed_w))
         # Curtailed energy of this house: integrate its previous curtailed power up to t.
         i = house.index
         previous_curtailed = (house.demand_w - d_demand_w) - (house.consumed_w - d_consumed_w)
@@ -81,17 +96,20 @@ class PowerRecorder:
         self.total.set_limit(t, limit_w)
 
     def sample(self, t: float) -> None:
-        if self.power is None:
-            return
-        for index, ledger in enumerate(self.clusters):
+        if self.power is None or t == self._sampled:
+            return  # (the end of a run may fall on a sampling instant: one row, not two)
+        self._sampled = t
+        for index in self.own:
+            ledger = self.clusters[index]
             self.power.append(t, index, ledger.consumed_w, ledger.demand_w, ledger.limit_w)
-        total = self.total
-        self.power.append(t, -1, total.consumed_w, total.demand_w, total.limit_w)
+        if self.sample_total:
+            total = self.total
+            self.power.append(t, -1, total.consumed_w, total.demand_w, total.limit_w)
 
     def finish(self, t: float) -> None:
         """Bring every integral up to ``t`` (the end of the run)."""
-        for ledger in self.clusters:
-            ledger.advance(t)
+        for index in self.own:
+            self.clusters[index].advance(t)
         self.total.advance(t)
         for house in self._houses:
             i = house.index

@@ -50,14 +50,19 @@ class TableWriter:
         if not self.rows:
             return
         rows = pa.array(self.rows, type=self._row_type)
-        table = pa.Table.from_batches([pa.RecordBatch.from_struct_array(rows)], schema=self.schema)
+        self.rows = []
+        self.write_table(
+            pa.Table.from_batches([pa.RecordBatch.from_struct_array(rows)], schema=self.schema)
+        )
+
+    def write_table(self, table: pa.Table) -> None:
+        """Write ``table`` (of this writer's schema) as the next part file."""
         path = self.directory / f"part-{self._parts:05d}.parquet"
         tmp = path.with_suffix(".tmp")
         pq.write_table(table, tmp, compression="zstd")
         os.replace(tmp, path)
         self._parts += 1
         self.rows_written += table.num_rows
-        self.rows = []
 
     def close(self) -> None:
         self.flush()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -176,30 +177,57 @@ def relay_positions(
     ]
 
 
-def build_world(
-    scenario, streams: RandomStreams, results: ResultsDir | None, loop: asyncio.AbstractEventLoop
-) -> World:
-    """Build the world of ``scenario`` on ``loop``: houses, radios, controllers, backbone."""
-    count = scenario.houses.count
+def plan_clusters(scenario, streams: RandomStreams) -> tuple[np.ndarray, list[Cluster]]:
+    """Where the houses are and which cluster each belongs to (cheap: no radios, no nodes)."""
     area = scenario.area
-    topology = scenario.topology
     positions = place_houses(
-        count, area.width_m, area.height_m, area.placement, streams.generator("placement")
+        scenario.houses.count,
+        area.width_m,
+        area.height_m,
+        area.placement,
+        streams.generator("placement"),
     )
-    cells = partition(positions, topology.clusters)
+    cells = partition(positions, scenario.topology.clusters)
     clusters = [
         Cluster(i, cell, tuple(float(v) for v in positions[cell].mean(axis=0)))
         for i, cell in enumerate(cells)
     ]
-    if topology.clusters == 1:
+    if scenario.topology.clusters == 1:
         clusters[0].center = (area.width_m / 2, area.height_m / 2)
+    return positions, clusters
+
+
+def build_world(
+    scenario,
+    streams: RandomStreams,
+    results: ResultsDir | None,
+    loop: asyncio.AbstractEventLoop,
+    *,
+    only: Collection[int] | None = None,
+    hierarchy: bool = True,
+) -> World:
+    """Build the world of ``scenario`` on ``loop``: houses, radios, controllers, backbone.
+
+    ``only``: build just these clusters (their houses, radios and controllers), as one shard
+    of a run split over loops; every random stream is named by its component, so a cluster
+    is built the same whatever else is. ``hierarchy=False`` leaves out the layers above the
+    clusters (the controllers' ``uplink`` stays None for the caller to wire).
+    """
+    count = scenario.houses.count
+    topology = scenario.topology
+    positions, clusters = plan_clusters(scenario, streams)
     cluster_of = [0] * count
     for cluster in clusters:
         for h in cluster.houses:
             cluster_of[h] = cluster.index
+    built = clusters if only is None else [clusters[c] for c in sorted(set(only))]
 
     specs = appliance_specs(scenario)
-    houses = [House(i, specs, streams.generator(f"house/{i}/users")) for i in range(count)]
+    houses = [
+        House(h, specs, streams.generator(f"house/{h}/users"))
+        for h in sorted(h for cluster in built for h in cluster.houses)
+    ]
+    house_of = {house.index: house for house in houses}
     supply = scenario.limit_total_w
     limit_per_house = supply(0.0) / count
     recorder = PowerRecorder(
@@ -221,7 +249,7 @@ def build_world(
     single = len(clusters) == 1
     houses_cfg = scenario.houses
     controllers, gateways, relays = [], [], []
-    for cluster in clusters:
+    for cluster in built:
         c = cluster.index
         address = controller_address(c)
         radio = Radio(
@@ -303,7 +331,7 @@ def build_world(
                     house_address(h),
                     tuple(positions[h]),
                     None,
-                    house=houses[h],
+                    house=house_of[h],
                     radio=house_radios[h],
                     slots=GatewaySlots(
                         superframe, up_slot[h], last_down[h], relay_of.get(h, address)
@@ -314,7 +342,9 @@ def build_world(
                 )
             )
 
-    upper, backbone = build_hierarchy(scenario, streams, loop, controllers, supply)
+    upper, backbone = (
+        build_hierarchy(scenario, streams, loop, controllers, supply) if hierarchy else ([], [])
+    )
     return World(
         scenario,
         positions,
@@ -360,20 +390,45 @@ def allocation_offset(algorithm: str, depth: int, period_s: float) -> float:
     return (phase + 0.05 * (depth - 1)) * period_s
 
 
+@dataclass
+class RemoteCluster:
+    """The upper layers' view of a cluster controller that runs on another loop (a shard).
+
+    ``post(arrival, message)`` delivers a PLC message to it there at ``arrival``; its own
+    sends up (``uplink``, set by `build_hierarchy`) are replayed on this loop at the times
+    it made them."""
+
+    cluster: int
+    houses: list[int]
+    period_s: float
+    post: Callable[[float, bytes], None]
+    uplink: Callable[[bytes], float] | None = None
+
+
+def cluster_period_s(scenario, cluster: Cluster) -> float:
+    """The control period of a cluster of a distributed run (no relays): its superframe."""
+    return len(tdma_schedule(cluster.houses, scenario.topology.algorithm)) * scenario.slot_s
+
+
 def build_hierarchy(scenario, streams, loop, controllers, supply):
-    """The layers above the clusters (distributed only) and the PLC links between layers."""
+    """The layers above the clusters (distributed only) and the PLC links between layers.
+
+    ``controllers``: the bottom layer, by cluster index: `ClusterController` on this loop, or
+    `RemoteCluster` for one on another."""
     if len(controllers) == 1:
         return [], []
     backbone_cfg = scenario.backbone
     tree = controller_tree(len(controllers), scenario.topology.degree)
-    period_s = max(c.superframe.period_s for c in controllers)
+    period_s = max(
+        c.period_s if isinstance(c, RemoteCluster) else c.superframe.period_s for c in controllers
+    )
     total = supply(0.0)
     houses_below = [len(c.houses) for c in controllers]
     layers_nodes: list[list] = [controllers]
     upper: list[AreaController] = []
     links: list[PlcLink] = []
 
-    def link(deliver, name):
+    def link(deliver, name, remote=None):
         plc = PlcLink(
             loop,
             deliver,
@@ -381,6 +436,7 @@ def build_hierarchy(scenario, streams, loop, controllers, supply):
             latency_s=backbone_cfg.latency_s,
             loss=backbone_cfg.loss,
             rng=streams.generator(f"plc/{name}"),
+            remote=remote,
         )
         links.append(plc)
         return plc
@@ -411,7 +467,11 @@ def build_hierarchy(scenario, streams, loop, controllers, supply):
             )
             for child in node.children:
                 child_node = below[child]
-                area.downlinks[child] = link(child_node.on_backbone, f"{area.name}->{child}").send
+                if isinstance(child_node, RemoteCluster):
+                    down = link(None, f"{area.name}->{child}", remote=child_node.post)
+                else:
+                    down = link(child_node.on_backbone, f"{area.name}->{child}")
+                area.downlinks[child] = down.send
                 child_node.uplink = link(area.on_backbone, f"{child}->{area.name}").send
             nodes.append(area)
         houses_below = shares

@@ -348,3 +348,33 @@ class PcapReader:
 def read_pcap(path: str | os.PathLike[str], *, strict: bool = False) -> Iterator[TapRecord]:
     """The records of a TAP pcap, in file order (see `PcapReader`)."""
     return iter(PcapReader(path, strict=strict))
+
+
+def merge_pcaps(paths: list[Path], out: str | os.PathLike[str]) -> int:
+    """Merge TAP pcaps written by `PcapWriter` into one, records ordered by (time, channel)
+    and otherwise as in ``paths`` and in each file (a stable sort): the same merged file
+    whichever way the frames were spread over the inputs. Returns the number of records."""
+    keyed: list[tuple[int, int, int, bytes]] = []
+    header = None
+    for path in paths:
+        data = Path(path).read_bytes()
+        if len(data) < 24 or struct.unpack_from("<I", data)[0] != PCAP_MAGIC_NS:
+            raise PcapError(f"{path}: not a pcap file written by PcapWriter")
+        header = header or data[:24]
+        offset = 24
+        while offset + 16 <= len(data):
+            sec, ns, incl, _ = struct.unpack_from("<IIII", data, offset)
+            end = offset + 16 + incl
+            if end > len(data):
+                break  # cut short: the writer died mid-record
+            record = data[offset:end]
+            channel = _parse_tap(record[16:], 0.0, f"{path}: record").channel
+            keyed.append(
+                (sec * 1_000_000_000 + ns, -1 if channel is None else channel, len(keyed), record)
+            )
+            offset = end
+    keyed.sort()
+    with open(out, "wb") as f:
+        f.write(header or struct.pack("<IHHiIII", PCAP_MAGIC_NS, 2, 4, 0, 0, SNAPLEN, 283))
+        f.write(b"".join(r for *_, r in keyed))
+    return len(keyed)

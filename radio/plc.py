@@ -2,7 +2,9 @@
 
 A point-to-point link, one direction: messages (DR payloads, as bytes) are serialised one
 after another at ``rate_bps`` (up to 1 Mbit/s in the paper), arrive ``latency_s`` after their
-last bit, and are lost with probability ``loss``. Delivery is a callback on the loop.
+last bit, and are lost with probability ``loss``. Delivery is a callback on the loop, or, for
+a receiver on another loop (a cluster run in another process), ``remote(arrival, message)``
+called at send time, which must deliver it there at ``arrival``.
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ class PlcLink:
         latency_s: float,
         loss: float,
         rng: np.random.Generator,
+        remote: Callable[[float, bytes], None] | None = None,
     ) -> None:
         self.loop = loop
         self.deliver = deliver
+        self.remote = remote
         self.rate_bps = rate_bps
         self.latency_s = latency_s
         self.loss = loss
@@ -43,6 +47,8 @@ class PlcLink:
         self.sent += 1
         if self.loss > 0.0 and self.rng.random() < self.loss:
             self.lost += 1
+        elif self.remote is not None:
+            self.remote(arrival, message)
         else:
             self.loop.call_at(arrival, self.deliver, message)
         return arrival

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from click.testing import CliRunner
 
 from emu import __version__
@@ -73,13 +74,24 @@ def test_bad_speed_is_refused(tmp_path):
     assert result.exit_code == 2 and "--speed" in result.output
 
 
-def test_ctrl_c_stops_the_run_and_keeps_what_was_written(tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_stops_the_run_and_keeps_what_was_written(tmp_path, workers):
     path = tmp_path / "long.yaml"
     path.write_text(SMALL.replace("duration_s: 20", "duration_s: 36000"))
     out = tmp_path / "out"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "emu.cli", "run", str(path), "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "emu.cli",
+            "run",
+            str(path),
+            "--out",
+            str(out),
+            "--workers",
+            workers,
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -97,3 +109,5 @@ def test_ctrl_c_stops_the_run_and_keeps_what_was_written(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] is True and 0 < summary["emulated_s"] < 36000
     assert read_table(out / "power").num_rows > 0
+    assert read_table(out / "frames").num_rows > 0
+    assert not (out / ".shards").exists()  # the workers' tables were collated

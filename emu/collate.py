@@ -1,0 +1,103 @@
+"""Collating the shards' tables and traces into the run's, in one canonical order.
+
+Each shard writes its own tables (``.shards/<k>/<table>/part-*.parquet``) and trace as its
+loop goes. At the end they are merged into the results directory, sorted by time and then by
+a key that no split can change (channel, house, cluster; stable within it), so a run gives
+the same bytes on one core or several. The system's own rows of the power table are added
+here: the sum of the clusters' rows at each sampling instant.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from emu.frames import FRAME_SCHEMA
+from emu.recorder import HOUSE_SCHEMA, POWER_SCHEMA
+from emu.results import ResultsDir, TableWriter
+from radio.pcap import merge_pcaps
+
+SORT_KEYS = {"frames": "channel", "houses": "house", "power": "cluster"}
+SCHEMAS = {"frames": FRAME_SCHEMA, "houses": HOUSE_SCHEMA, "power": POWER_SCHEMA}
+
+
+def _read(directories: Sequence[Path], name: str) -> pa.Table | None:
+    parts = [p for d in directories for p in sorted((d / name).glob("part-*.parquet"))]
+    if not parts:
+        return None
+    return pa.concat_tables([pq.read_table(p) for p in parts])
+
+
+def _write(results: ResultsDir, name: str, table: pa.Table) -> None:
+    writer: TableWriter = results.table(name, SCHEMAS[name])
+    step = writer.rows_per_part
+    for start in range(0, table.num_rows, step):
+        writer.write_table(table.slice(start, step))
+    writer.close()
+
+
+def _sorted(table: pa.Table, key: str) -> pa.Table:
+    order = pc.sort_indices(table, sort_keys=[("t_s", "ascending"), (key, "ascending")])
+    return table.take(order)  # Arrow's sort is stable: ties keep the shards' order
+
+
+def collate(
+    results: ResultsDir,
+    shard_dirs: Sequence[Path],
+    system_limit: Callable[[np.ndarray], np.ndarray],
+    *,
+    trace: bool,
+) -> None:
+    """Merge the shards' tables into ``results`` and delete the shards' directories.
+
+    system_limit(t): the system's limit at each sampling instant, for its power rows."""
+    for name in ("frames", "houses"):
+        table = _read(shard_dirs, name)
+        if table is not None:
+            _write(results, name, _sorted(table, SORT_KEYS[name]))
+    power = _read(shard_dirs, "power")
+    if power is not None:
+        _write(results, "power", _with_system_rows(_sorted(power, "cluster"), system_limit))
+    if trace:
+        pcaps = [d / "trace.pcap" for d in shard_dirs if (d / "trace.pcap").exists()]
+        merge_pcaps(pcaps, results.path / "trace.pcap")
+    for d in shard_dirs:
+        shutil.rmtree(d, ignore_errors=True)
+    parent = Path(shard_dirs[0]).parent if shard_dirs else None
+    if parent is not None and parent.exists() and not any(parent.iterdir()):
+        parent.rmdir()
+
+
+def _with_system_rows(power: pa.Table, system_limit: Callable[[np.ndarray], np.ndarray]):
+    """After each instant's cluster rows (sorted by time, then cluster), the system's row
+    (cluster -1): the sum of the clusters' consumption and demand, and the system's limit."""
+    t = power.column("t_s").to_numpy()
+    n_clusters = len(np.unique(power.column("cluster").to_numpy()))
+    if len(t) % n_clusters:
+        raise ValueError("the shards sampled their clusters at different instants")
+    times = t[::n_clusters]
+    consumed = power.column("consumed_w").to_numpy().reshape(-1, n_clusters).sum(axis=1)
+    demand = power.column("demand_w").to_numpy().reshape(-1, n_clusters).sum(axis=1)
+    system = pa.table(
+        {
+            "t_s": times,
+            "cluster": np.full(len(times), -1, dtype=np.int32),
+            "consumed_w": consumed,
+            "demand_w": demand,
+            "limit_w": system_limit(times),
+        },
+        schema=POWER_SCHEMA,
+    )
+    # Interleave: each instant's clusters, then the system.
+    both = pa.concat_tables([power, system])
+    k = np.arange(len(times))
+    position = np.concatenate(
+        [np.repeat(k, n_clusters) * (n_clusters + 1), k * (n_clusters + 1) + n_clusters]
+    )
+    return both.take(np.argsort(position, kind="stable"))

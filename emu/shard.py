@@ -1,0 +1,209 @@
+"""Shards: some clusters of a run on their own virtual-time loop, advanced window by window.
+
+Clusters share nothing but the PLC backbone to the layers above them (orthogonal channels
+never interfere, every random stream is named by its component), and a backbone message takes
+time to arrive. So a run can be cut at the instants when the layer above the clusters
+allocates: up to such an instant each shard runs alone; then the upper layers replay what
+the clusters sent up, allocate, and send limits down, which arrive after that instant. A
+shard runs in this process (`LocalShard`) or in a worker process (`RemoteShard`, one per
+core); the results are the same whatever the split (``emu.runner``).
+"""
+
+from __future__ import annotations
+
+import gc
+import multiprocessing
+import signal
+import traceback
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from devices.addresses import CONTROLLER_BASE, RELAY_BASE
+from emu import clock
+from emu.metrics import PowerLedger
+from emu.results import ResultsDir
+from emu.streams import RandomStreams
+from emu.world import build_world
+
+# A backbone message crossing between loops: (time, cluster, payload). Up, the time is when
+# the cluster sent it (the upper loop replays the send through its PLC link); down, when it
+# arrives at the cluster.
+Message = tuple[float, int, bytes]
+
+
+@dataclass
+class ShardReport:
+    """What a shard hands back when it is finished: its part of every run-wide figure."""
+
+    clusters: list[int]
+    ledgers: dict[int, PowerLedger]  # per cluster
+    curtailed_j: list[float]  # per house of the run (0 for other shards' houses)
+    initial_w: tuple[float, float]  # (demand, consumed) of its houses at t = 0
+    changes: np.ndarray  # every change of its houses: rows (t, d_demand_w, d_consumed_w)
+    period_s: float  # its longest superframe
+    frames_sent: int
+    frames_lost: int
+    outcomes: Counter[str]
+    reports: int
+    commands: int
+    relays: int
+    relayed_houses: int
+
+
+class LocalShard:
+    """Clusters ``clusters`` of ``scenario`` built and run on a loop of this process."""
+
+    def __init__(
+        self,
+        scenario: Any,
+        clusters: list[int],
+        directory: Path | None,
+        *,
+        speed: float | None = None,
+        on_sample: Any = None,
+    ) -> None:
+        self.loop = clock.VirtualTimeLoop(speed=speed)
+        self.results = ResultsDir(directory) if directory is not None else None
+        world = build_world(
+            scenario,
+            RandomStreams(scenario.seed),
+            self.results,
+            self.loop,
+            only=clusters,
+            hierarchy=False,
+        )
+        world.recorder.sample_total = False  # the system's rows are the runner's
+        self.world = world
+        self.clusters = clusters
+        self.controller = {c.cluster: c for c in world.controllers}
+        self.outbox: list[Message] = []
+        for controller in world.controllers:
+            controller.uplink = self._sender(controller.cluster)
+        world.start(self.loop)
+        world.recorder.start_sampling(
+            self.loop, scenario.output.sample_interval_s, on_sample or (lambda t: None)
+        )
+
+    def _sender(self, cluster: int):
+        def send(message: bytes) -> float:
+            self.outbox.append((self.loop.time(), cluster, message))
+            return self.loop.time()
+
+        return send
+
+    @property
+    def frames_sent(self) -> int:
+        return self.world.medium.frames_sent
+
+    def advance(self, until: float, inbox: list[Message]) -> tuple[list[Message], int]:
+        """Deliver ``inbox`` at its arrival times, run every event due at or before ``until``,
+        and return what the clusters sent up meanwhile, with the frames sent so far."""
+        loop = self.loop
+        for arrival, cluster, message in inbox:
+            loop.call_at(arrival, self.controller[cluster].on_backbone, message)
+        loop._horizon = until
+        loop.run_forever()
+        outbox, self.outbox = self.outbox, []
+        return outbox, self.world.medium.frames_sent
+
+    def finish(self, t_end: float) -> ShardReport:
+        """Stop the firmware, close the tables and report (``t_end``: the time reached)."""
+        world, loop = self.world, self.loop
+        for task in world.tasks:
+            task.cancel()
+        loop._horizon = t_end
+        loop.run_forever()  # the cancellations run; time does not pass t_end
+        loop.close()
+        world.frames.close()
+        recorder = world.recorder
+        recorder.finish(t_end)
+        recorder.sample(t_end)
+        if self.results is not None:
+            self.results.close()
+        return ShardReport(
+            clusters=self.clusters,
+            ledgers={c: recorder.clusters[c] for c in recorder.own},
+            curtailed_j=recorder.curtailed_j,
+            initial_w=recorder.initial,
+            changes=np.array(recorder.changes, dtype=np.float64).reshape(-1, 3),
+            period_s=world.period_s,
+            frames_sent=world.medium.frames_sent,
+            frames_lost=world.medium.frames_lost,
+            outcomes=world.frames.outcomes,
+            reports=sum(c.reports for c in world.controllers),
+            commands=sum(g.commands for g in world.gateways),
+            relays=len(world.relays),
+            relayed_houses=sum(
+                RELAY_BASE <= g.slots.uplink_dst < CONTROLLER_BASE for g in world.gateways
+            ),
+        )
+
+
+class ShardError(RuntimeError):
+    """A worker process failed; the message is its traceback."""
+
+
+def _serve(conn, scenario: Any, clusters: list[int], directory: Path | None) -> None:
+    """A worker process: one `LocalShard`, driven over ``conn``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides when to stop
+    try:
+        from emu.runner import rare_gc
+
+        with rare_gc():
+            shard = LocalShard(scenario, clusters, directory)
+            gc.freeze()  # its world lives as long as the run
+            conn.send(("ok", None))
+            while True:
+                op, *args = conn.recv()
+                if op == "advance":
+                    conn.send(("ok", shard.advance(*args)))
+                elif op == "finish":
+                    conn.send(("ok", shard.finish(*args)))
+                    return
+    except BaseException:  # noqa: BLE001 - the parent reports it
+        conn.send(("error", traceback.format_exc()))
+    finally:
+        conn.close()
+
+
+class RemoteShard:
+    """A `LocalShard` in a worker process (forked: it starts at once, nothing is pickled but
+    the messages). Calls are split in ``start_*`` and ``result`` so shards run together."""
+
+    def __init__(self, scenario: Any, clusters: list[int], directory: Path | None) -> None:
+        context = multiprocessing.get_context("fork")
+        self.conn, child = context.Pipe()
+        self.process = context.Process(
+            target=_serve, args=(child, scenario, clusters, directory), daemon=True
+        )
+        self.process.start()
+        child.close()
+        self._pending = True  # the worker answers once it has built its world
+
+    def result(self) -> Any:
+        self._pending = False
+        try:
+            status, value = self.conn.recv()
+        except EOFError:
+            raise ShardError(f"worker process {self.process.pid} died") from None
+        if status == "error":
+            raise ShardError(value)
+        return value
+
+    def start_advance(self, until: float, inbox: list[Message]) -> None:
+        self.conn.send(("advance", until, inbox))
+        self._pending = True
+
+    def start_finish(self, t_end: float) -> None:
+        self.conn.send(("finish", t_end))
+        self._pending = True
+
+    def close(self) -> None:
+        self.conn.close()
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.kill()

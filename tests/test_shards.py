@@ -1,0 +1,145 @@
+"""A run split into shards (clusters on their own loops, in worker processes) against the
+same run on one loop, and against itself split other ways."""
+
+import asyncio
+import random
+import shutil
+
+import numpy as np
+import pytest
+
+from emu import clock
+from emu.metrics import PowerLedger, system_ledger
+from emu.runner import run_scenario, split_clusters
+from emu.scenario import scenario_from_dict
+from emu.streams import RandomStreams
+from emu.world import build_world, plan_clusters
+
+THREE_LAYERS = {
+    "duration_s": 45.0,
+    "houses": {"count": 60},
+    "topology": {"kind": "distributed", "clusters": 4, "degree": 2},
+    "output": {"trace": True},
+}
+
+
+def files(path):
+    return {p.relative_to(path): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+
+
+def test_results_are_the_same_bytes_whatever_the_number_of_workers(tmp_path):
+    s = scenario_from_dict(THREE_LAYERS)
+    runs = {w: run_scenario(s, tmp_path / f"w{w}", workers=w) for w in (1, 2, 4)}
+    assert runs[1].summary["layers"] == 3
+    reference = files(runs[1].results)
+    assert {str(p) for p in reference} >= {"summary.json", "trace.pcap", "scenario.yaml"}
+    for w, outcome in runs.items():
+        got = files(outcome.results)
+        assert set(got) == set(reference), w  # the shards' own directories are gone
+        for name, data in got.items():
+            if name.name == "summary.json":
+                strip = lambda b: [x for x in b.splitlines() if b'"wall_s"' not in x]  # noqa: E731
+                assert strip(data) == strip(reference[name]), w
+            else:
+                assert data == reference[name], (w, name)
+
+
+def test_trace_of_a_sharded_run_is_in_time_order_and_tshark_reads_it(tmp_path):
+    from radio.pcap import read_pcap
+
+    s = scenario_from_dict(THREE_LAYERS)
+    outcome = run_scenario(s, tmp_path / "run", workers=2)
+    records = list(read_pcap(outcome.results / "trace.pcap", strict=True))
+    assert len(records) > 1000
+    keys = [(r.t_s, r.channel) for r in records]
+    assert keys == sorted(keys)
+    assert {r.channel for r in records} == {0, 1, 2, 3}
+    tshark = shutil.which("tshark")
+    if tshark is None:
+        pytest.skip("tshark not installed")
+    import subprocess
+
+    out = subprocess.run(
+        [tshark, "-r", str(outcome.results / "trace.pcap"), "-T", "fields", "-e", "frame.number"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert len(out.stdout.split()) == len(records)
+
+
+def test_a_sharded_run_is_the_run_on_one_loop(tmp_path):
+    """The windows change nothing: the same frames, reports, commands and power as the
+    world built whole on one loop (the pre-shard way), to rounding."""
+    s = scenario_from_dict(dict(THREE_LAYERS, output={"frames": False, "houses": False}))
+    summary = run_scenario(s, tmp_path / "run", workers=2).summary
+
+    async def whole():
+        loop = asyncio.get_running_loop()
+        world = build_world(s, RandomStreams(s.seed), None, loop)
+        world.start(loop)
+        await asyncio.sleep(s.duration_s)
+        return world
+
+    world = clock.run(whole())
+    world.recorder.finish(s.duration_s)
+    total = world.recorder.total
+    assert summary["frames_sent"] == world.medium.frames_sent
+    assert summary["reports_received"] == sum(c.reports for c in world.controllers)
+    assert summary["commands_received"] == sum(g.commands for g in world.gateways)
+    assert summary["backbone_messages"] == sum(link.sent for link in world.backbone)
+    n = s.houses.count
+    assert summary["mean_power_w_per_house"] == pytest.approx(
+        total.mean(total.consumed_j) / n, rel=1e-12
+    )
+    assert summary["overload_w_per_house"] == pytest.approx(
+        total.mean(total.overload_j) / n, rel=1e-9, abs=1e-9
+    )
+
+
+def test_clusters_are_split_into_groups_of_about_equal_houses():
+    s = scenario_from_dict({"houses": {"count": 5000}, "topology": {"clusters": 9}})
+    _, clusters = plan_clusters(s, RandomStreams(1))
+    groups = split_clusters(clusters, 2)
+    assert sorted(c for g in groups for c in g) == list(range(9))
+    sizes = [sum(len(clusters[c].houses) for c in g) for g in groups]
+    assert max(sizes) - min(sizes) <= 556
+    assert (
+        split_clusters(clusters, 20) == [[c] for c in range(9)]
+        or len(split_clusters(clusters, 20)) == 9
+    )
+
+
+def _random_changes(rng, n):
+    t = np.sort(np.round(rng.uniform(0, 100, n), 1))  # rounded: many changes share an instant
+    d_demand = rng.choice([-831.0, -60.0, 0.0, 60.0, 141.0, 268.5], n)
+    d_consumed = rng.choice([-141.0, 0.0, 60.25, 831.0], n)
+    return np.column_stack([t, d_demand, d_consumed])
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_system_ledger_is_the_event_by_event_ledger_and_ignores_the_split(seed):
+    rng = np.random.default_rng(seed)
+    rows = _random_changes(rng, 400)
+    limits = [(0.0, 5000.0), (30.05, 4000.0), (70.0, 4500.0)]
+    # Event by event, as a recorder keeps it.
+    ledger = PowerLedger(0.0, 2000.0, 3000.0, limits[0][1])  # consumed, demand
+    pending = list(limits[1:])
+    for t, dd, dc in rows:
+        while pending and pending[0][0] <= t:
+            ledger.set_limit(*pending.pop(0))
+        ledger.change(t, dd, dc)
+    for lt, lw in pending:
+        ledger.set_limit(lt, lw)
+    ledger.advance(100.0)
+    whole = system_ledger((3000.0, 2000.0), [rows], limits, 100.0)
+    for field in ("consumed_j", "demand_j", "limit_j", "overload_j", "over_limit_s", "elapsed_s"):
+        assert getattr(whole, field) == pytest.approx(getattr(ledger, field), rel=1e-9, abs=1e-6)
+    # Any split into shards (each in time order), in any shard order: the very same floats.
+    r = random.Random(seed)
+    for k in (2, 3, 7):
+        owner = [r.randrange(k) for _ in range(len(rows))]
+        parts = [rows[[i for i, o in enumerate(owner) if o == s]] for s in range(k)]
+        r.shuffle(parts)
+        split = system_ledger((3000.0, 2000.0), parts, limits, 100.0)
+        assert split == whole
