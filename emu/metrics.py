@@ -59,6 +59,7 @@ def system_ledger(
     changes: Sequence[np.ndarray],
     limits: Sequence[tuple[float, float]],
     t_end: float,
+    since: float = 0.0,
 ) -> PowerLedger:
     """The whole system's ledger from the change logs of the shards of a run.
 
@@ -66,7 +67,8 @@ def system_ledger(
     (t, d_demand_w, d_consumed_w) in time order; limits: (t, limit_w) from t = 0, in time
     order. Powers are summed in integer milliwatts, so the state after every instant is exact
     and the answer does not depend on how the houses were split (nor on the order of changes
-    at the same instant); the integrals are then taken over the distinct instants.
+    at the same instant); the integrals are then taken over the distinct instants, from
+    ``since`` (a warm-up left out) to ``t_end``.
     """
     rows = np.concatenate([np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in changes])
     rows = rows[np.argsort(rows[:, 0], kind="stable")]
@@ -78,8 +80,9 @@ def system_ledger(
     t, demand, consumed = t[last], demand[last], consumed[last]
     limit_t = np.array([lt for lt, _ in limits], dtype=np.float64)
     limit_w = np.array([lw for _, lw in limits], dtype=np.float64)
-    grid = np.unique(np.concatenate(([0.0, t_end], t, limit_t)))
-    grid = grid[(grid >= 0.0) & (grid <= t_end)]
+    since = min(max(since, 0.0), t_end)
+    grid = np.unique(np.concatenate(([since, t_end], t, limit_t)))
+    grid = grid[(grid >= since) & (grid <= t_end)]
     start, dt = grid[:-1], np.diff(grid)
     k = np.searchsorted(t, start, side="right") - 1  # the last change at or before each start
     on_d = np.where(k >= 0, demand[np.maximum(k, 0)], _mw(initial_w[0])) / 1000

@@ -273,7 +273,11 @@ def summarize(
         sum(r.initial_w[0] for r in reports),
         sum(r.initial_w[1] for r in reports),
     )
-    total = system_ledger(initial, [r.changes for r in reports], limits, t_end)
+    changes = [r.changes for r in reports]
+    total = system_ledger(initial, changes, limits, t_end)
+    t0 = max(r.period_s for r in reports)
+    warmup = scenario.output.warmup_s if scenario.output.warmup_s is not None else 2 * t0
+    steady = system_ledger(initial, changes, limits, t_end, since=warmup)
     curtailed_j = [sum(values) for values in zip(*(r.curtailed_j for r in reports), strict=True)]
     curtailed_kwh = [j / 3.6e6 for j in curtailed_j]
     ledgers = {c: ledger for r in reports for c, ledger in r.ledgers.items()}
@@ -296,7 +300,7 @@ def summarize(
         "seed": scenario.seed,
         "duration_s": scenario.duration_s,
         "emulated_s": t_end,
-        "t0_s": max(r.period_s for r in reports),
+        "t0_s": t0,
         "t0_formula_s": 2 * max(sizes) * scenario.slot_s,
         "mean_demand_w_per_house": total.mean(total.demand_j) / n,
         "mean_power_w_per_house": total.mean(total.consumed_j) / n,
@@ -305,6 +309,15 @@ def summarize(
         "time_over_limit_fraction": (
             total.over_limit_s / total.elapsed_s if total.elapsed_s > 0 else 0.0
         ),
+        "steady_state": {
+            "from_s": min(warmup, t_end),
+            "mean_power_w_per_house": steady.mean(steady.consumed_j) / n,
+            "limit_w_per_house": steady.mean(steady.limit_j) / n,
+            "overload_w_per_house": steady.mean(steady.overload_j) / n,
+            "time_over_limit_fraction": (
+                steady.over_limit_s / steady.elapsed_s if steady.elapsed_s > 0 else 0.0
+            ),
+        },
         "curtailed_kwh_per_house": sum(curtailed_kwh) / n,
         "curtailment_jain_index": jain_index(curtailed_kwh),
         "frames_sent": sum(r.frames_sent for r in reports),

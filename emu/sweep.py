@@ -473,22 +473,24 @@ def _record(run: Run, result: Mapping[str, Any]) -> RunRecord:
 
 def index_rows(sweep: Sweep, records: Sequence[RunRecord]) -> list[dict[str, Any]]:
     """One row per run: varied parameters, seed, run directory, status, error, and the
-    summary's scalar keys."""
+    summary's scalar keys (those of a nested table as ``table.key``, e.g.
+    ``steady_state.overload_w_per_house``)."""
     varied = [p for group in sweep.spec.zip for p in group] + list(sweep.spec.grid)
     scalar_keys: list[str] = []
-    for record in records:
-        for key, value in record.summary.items():
+    flat = [_flatten(record.summary) for record in records]
+    for summary in flat:
+        for key, value in summary.items():
             if _scalar(value) and key not in scalar_keys and key not in varied:
                 scalar_keys.append(key)
     rows = []
-    for record in records:
+    for record, summary in zip(records, flat, strict=True):
         row: dict[str, Any] = {p: record.run.params.get(p) for p in varied}
         row.update(
             seed=record.run.seed, run=record.run.name, status=record.status, error=record.error
         )
         for key in scalar_keys:
             if key not in row:
-                value = record.summary.get(key)
+                value = summary.get(key)
                 row[key] = value if _scalar(value) else None
         rows.append(row)
     return rows
@@ -520,6 +522,17 @@ def _column(values: list[Any]) -> pa.Array:
         return pa.array(values)
     except (pa.ArrowInvalid, pa.ArrowTypeError):  # mixed types: keep them as text
         return pa.array([None if v is None else _text(v) for v in values], pa.string())
+
+
+def _flatten(summary: dict[str, Any]) -> dict[str, Any]:
+    """A summary with its nested tables' keys lifted as ``table.key`` (lists stay as they are)."""
+    flat: dict[str, Any] = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    return flat
 
 
 def _scalar(value: Any) -> bool:

@@ -130,3 +130,17 @@ def test_a_run_leaves_the_garbage_collector_as_it_found_it(tmp_path):
     assert gc.get_threshold() == thresholds
     assert gc.get_freeze_count() == 0
     assert gc.isenabled()
+
+
+def test_steady_state_leaves_out_the_start_up_and_nothing_else(tmp_path):
+    s = scenario(duration_s=40.0, output={"frames": False, "houses": False})
+    summary = run(tmp_path, s, "default").summary
+    steady = summary["steady_state"]
+    assert steady["from_s"] == 2 * summary["t0_s"]
+    # Every house starts uncontrolled: the first periods run over the limit.
+    assert steady["overload_w_per_house"] < summary["overload_w_per_house"]
+    none = run(tmp_path, scenario_from_dict({**s.model_dump(), "output": {"warmup_s": 0}}), "w0")
+    whole = none.summary
+    assert whole["steady_state"]["from_s"] == 0.0
+    for key in ("mean_power_w_per_house", "overload_w_per_house", "time_over_limit_fraction"):
+        assert whole["steady_state"][key] == pytest.approx(whole[key], rel=1e-12, abs=1e-12)

@@ -4,8 +4,11 @@
     python tools/bench_run.py                       # the headline: scenarios/5000_houses.yaml
     python tools/bench_run.py scenarios/distributed9_500.yaml --duration 600
     python tools/bench_run.py --compare             # 5000 vs 500 houses (cost per house)
+    python tools/bench_run.py --workers 1           # all clusters in one process
 
-Each run is a fresh process, so peak memory (ru_maxrss) is the run's own.
+Each run is a fresh process, so peak memory is the run's own: ``peak_mib`` is the largest
+process (the runner or one of its workers), ``peak_total_mib`` their sum, an upper bound.
+``cpu_s`` adds the workers' CPU time to the runner's.
 """
 
 from __future__ import annotations
@@ -21,13 +24,20 @@ import json, resource, sys, time
 from pathlib import Path
 from emu.runner import run_scenario
 from emu.scenario import load_scenario, with_overrides
-path, duration, out = sys.argv[1], sys.argv[2], sys.argv[3]
+from emu.runner import default_workers
+path, duration, out, workers = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4]
 s = load_scenario(path)
 if duration != "-":
     s = with_overrides(s, {"duration_s": float(duration)})
-t, cpu = time.perf_counter(), time.process_time()
-outcome = run_scenario(s, Path(out))
-wall, cpu = time.perf_counter() - t, time.process_time() - cpu
+workers = default_workers(s) if workers == "auto" else int(workers)
+def cpu_now():
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+t, cpu = time.perf_counter(), cpu_now()
+outcome = run_scenario(s, Path(out), workers=workers)
+wall, cpu = time.perf_counter() - t, cpu_now() - cpu
+own_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+kids_mib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
 summary = outcome.summary
 print(json.dumps({
     "scenario": path, "houses": summary["houses"], "emulated_s": summary["emulated_s"],
@@ -35,16 +45,18 @@ print(json.dumps({
     "frames": summary["frames_sent"], "frames_per_s": round(summary["frames_sent"] / wall),
     "us_per_frame": round(1e6 * wall / max(1, summary["frames_sent"]), 1),
     "cpu_us_per_frame": round(1e6 * cpu / max(1, summary["frames_sent"]), 1),
-    "peak_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024),
+    "workers": workers,
+    "peak_mib": round(max(own_mib, kids_mib)),
+    "peak_total_mib": round(own_mib + (workers - 1) * kids_mib),
     "overload_w_per_house": round(summary["overload_w_per_house"], 2),
 }))
 """
 
 
-def bench(path: str, duration: str) -> dict:
+def bench(path: str, duration: str, workers: str = "auto") -> dict:
     with tempfile.TemporaryDirectory() as out:
         result = subprocess.run(
-            [sys.executable, "-c", CHILD, path, duration, out],
+            [sys.executable, "-c", CHILD, path, duration, out, workers],
             check=True,
             capture_output=True,
             text=True,
@@ -59,16 +71,17 @@ def main() -> None:
     parser.add_argument("scenario", nargs="?", default="scenarios/5000_houses.yaml")
     parser.add_argument("--duration", default="-", help="override duration_s")
     parser.add_argument("--compare", action="store_true", help="5000 vs 500 houses, 9 clusters")
+    parser.add_argument("--workers", default="auto", help="worker processes (default: cores)")
     args = parser.parse_args()
     if args.compare:
-        big = bench("scenarios/5000_houses.yaml", args.duration)
-        small = bench("scenarios/distributed9_500.yaml", args.duration)
+        big = bench("scenarios/5000_houses.yaml", args.duration, args.workers)
+        small = bench("scenarios/distributed9_500.yaml", args.duration, args.workers)
         for r in (big, small):
             print(json.dumps(r))
         ratio = big["wall_s"] / small["wall_s"]
         print(f"5000 houses cost {ratio:.1f}x 500 houses (target <= 11x)")
     else:
-        print(json.dumps(bench(args.scenario, args.duration)))
+        print(json.dumps(bench(args.scenario, args.duration, args.workers)))
 
 
 if __name__ == "__main__":

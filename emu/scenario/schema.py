@@ -516,6 +516,12 @@ class Output(_Model):
     trace: bool = Field(False, description="Write `trace.pcap`.")
     houses: bool = Field(True, description="Write the per-house power table.")
     frames: bool = Field(True, description="Write the frame log (one row per reception).")
+    warmup_s: float | None = Field(
+        None,
+        ge=0,
+        description="Start-up left out of the summary's `steady_state` figures (every house "
+        "starts uncontrolled); `null`: two control periods, 2 t0 (ours).",
+    )
     sample_interval_s: Positive = Field(1.0, description="Sampling period of the recorders.")
 
 
