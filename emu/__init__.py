@@ -1,3 +1,3 @@
 """dr-emu: emulation testbed for hierarchical demand-response power control networks."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

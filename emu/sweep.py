@@ -343,14 +343,24 @@ def _text(value: Any) -> str:
 
 
 def is_complete(run: Run, directory: Path) -> bool:
-    """A run is complete when its summary exists, was not interrupted, and its resolved
-    scenario (seed included) is the one it would run now."""
+    """A run is complete when its summary exists, was not interrupted, was written by this
+    version, and its resolved scenario (seed included) is the one it would run now, field for
+    field (a field added since, filled by its default on reading, still counts as a change)."""
+    from emu import __version__
+    from emu.scenario import dump_scenario
+
     try:
         summary = json.loads((directory / "summary.json").read_text(encoding="utf-8"))
-        written = load_scenario_text((directory / "scenario.yaml").read_text(encoding="utf-8"))
+        text = (directory / "scenario.yaml").read_text(encoding="utf-8")
+        written = load_scenario_text(text)
     except (OSError, ValueError):
         return False
-    return not summary.get("interrupted", True) and written == run.scenario
+    return (
+        not summary.get("interrupted", True)
+        and summary.get("version") == __version__
+        and written == run.scenario
+        and text == dump_scenario(written)
+    )
 
 
 def execute(scenario: Scenario, directory: str) -> dict[str, Any]:

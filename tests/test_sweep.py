@@ -220,6 +220,21 @@ def test_a_changed_or_interrupted_run_is_run_again(tmp_path):
     assert "seed: 7" in (first / "scenario.yaml").read_text()
 
 
+def test_runs_of_another_version_or_with_a_field_since_added_are_run_again(tmp_path):
+    sweep = load_sweep(write(tmp_path, TINY))
+    out = tmp_path / "out"
+    run_sweep(sweep, out, workers=0)
+    first, second = out / NAMES[0], out / NAMES[1]
+    summary = json.loads((first / "summary.json").read_text())
+    (first / "summary.json").write_text(json.dumps({**summary, "version": "0.0.1"}))
+    text = (second / "scenario.yaml").read_text()
+    assert "hold_idle: true\n" in text
+    # As written before the field existed: reading fills in its default, but it is a change.
+    (second / "scenario.yaml").write_text(text.replace("  hold_idle: true\n", ""))
+    records = run_sweep(sweep, out, workers=0)
+    assert [r.status for r in records] == ["ok", "ok", "skipped", "skipped"]
+
+
 def test_a_rejected_value_is_recorded_and_the_others_run(tmp_path):
     text = TINY.replace("[1, 2]", "[2, 50]")  # 50 clusters for 20 houses: the scenario refuses
     out = tmp_path / "out"
