@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,16 @@ class ResultsDir:
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self.tables: dict[str, TableWriter] = {}
+
+    def clear(self, names: tuple[str, ...]) -> None:
+        """Remove what an earlier run left under these names (tables, files), so that no
+        stale part file is read as part of this run's tables."""
+        for name in names:
+            path = self.path / name
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
 
     def table(self, name: str, schema: pa.Schema, rows_per_part: int = 200_000) -> TableWriter:
         writer = self.tables.get(name)

@@ -44,6 +44,9 @@ from emu.world import (
 
 Progress = Callable[[float, int], None]  # (emulated seconds, frames sent so far)
 
+# What a run writes in its directory (an earlier run's are removed first).
+RUN_FILES = ("summary.json", "power", "houses", "frames", "trace.pcap", ".shards")
+
 MAX_WINDOW_S = 30.0  # emulated seconds between two looks at progress and Ctrl-C
 
 
@@ -159,6 +162,7 @@ def _run(
     scenario: Scenario, out_dir: Path, speed: float | None, progress: Progress | None, workers: int
 ) -> RunOutcome:
     results = ResultsDir(out_dir)
+    results.clear(RUN_FILES)
     results.write_text("scenario.yaml", dump_scenario(scenario))
     wall_start = time.perf_counter()
     _, clusters = plan_clusters(scenario, RandomStreams(scenario.seed))

@@ -144,3 +144,15 @@ def test_steady_state_leaves_out_the_start_up_and_nothing_else(tmp_path):
     assert whole["steady_state"]["from_s"] == 0.0
     for key in ("mean_power_w_per_house", "overload_w_per_house", "time_over_limit_fraction"):
         assert whole["steady_state"][key] == pytest.approx(whole[key], rel=1e-12, abs=1e-12)
+
+
+def test_a_run_into_a_used_directory_leaves_nothing_of_the_earlier_run(tmp_path):
+    long = run(tmp_path, scenario(duration_s=30.0, output={"trace": True}), "same")
+    stale = long.results / "frames" / "part-00099.parquet"  # as a longer run would leave
+    stale.write_bytes((long.results / "frames" / "part-00000.parquet").read_bytes())
+    (long.results / ".shards" / "0" / "frames").mkdir(parents=True)
+    short = run(tmp_path, scenario(duration_s=5.0), "same")
+    frames = read_table(short.results / "frames")
+    assert max(frames.column("t_s").to_pylist()) <= 5.0
+    assert not (short.results / "trace.pcap").exists()
+    assert not (short.results / ".shards").exists()
