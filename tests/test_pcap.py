@@ -254,3 +254,47 @@ def test_trace_bad_file_is_one_line_and_exit_2(tmp_path, command):
         assert r.exit_code == 2
         assert r.exception is None or isinstance(r.exception, SystemExit)
         assert len(r.output.strip().splitlines()) == 1 and "emu trace:" in r.output
+
+
+def _write(path, frames):
+    with PcapWriter(path) as w:
+        for t, channel in frames:
+            w.write(t, MPDU, fcs_octets=2, channel=channel)
+
+
+def test_merge_orders_by_time_then_channel_and_keeps_each_files_order(tmp_path):
+    from radio.pcap import merge_pcaps
+
+    a, b = tmp_path / "a.pcap", tmp_path / "b.pcap"
+    _write(a, [(1.0, 2), (1.0, 2), (3.0, 0)])
+    _write(b, [(1.0, 1), (2.0, 5), (3.0, 0)])
+    out = tmp_path / "m.pcap"
+    assert merge_pcaps([a, b], out) == 6
+    got = [(r.t_s, r.channel) for r in read_pcap(out, strict=True)]
+    assert got == [(1.0, 1), (1.0, 2), (1.0, 2), (2.0, 5), (3.0, 0), (3.0, 0)]
+    # Swapping the inputs changes nothing: the same bytes.
+    again = tmp_path / "m2.pcap"
+    merge_pcaps([b, a], again)
+    assert again.read_bytes() == out.read_bytes()
+    # scapy reads the merged file as a pcap.
+    assert len(list(RawPcapReader(str(out)))) == 6
+
+
+@settings(max_examples=200)
+@given(st.binary(max_size=200))
+def test_merge_rejects_garbage_with_a_reason(tmp_path_factory, tail):
+    from radio.pcap import merge_pcaps
+
+    d = tmp_path_factory.mktemp("garbage")
+    good = d / "good.pcap"
+    _write(good, [(1.0, 0)])
+    bad = d / "bad.pcap"
+    bad.write_bytes(good.read_bytes() + tail)  # records of garbage after a good one
+    try:
+        merge_pcaps([good, bad], d / "out.pcap")
+    except PcapError as error:
+        assert str(error)
+    junk = d / "junk.pcap"
+    junk.write_bytes(tail)
+    with pytest.raises(PcapError):
+        merge_pcaps([junk], d / "out2.pcap")
