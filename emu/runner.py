@@ -76,9 +76,13 @@ def run_scenario(
 
 
 def default_workers(scenario: Scenario) -> int:
-    """As many workers as cores, but no more than clusters (a star runs in one)."""
+    """As many workers as cores, but no more than clusters (a star runs in one); one where
+    processes cannot be forked (workers are forked, so that they start at once)."""
+    import multiprocessing
     import os
 
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return max(1, min(cores or 1, scenario.topology.clusters))
 
