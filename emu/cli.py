@@ -93,13 +93,17 @@ def run(
         )
     summary = outcome.summary
     steady = summary["steady_state"]
+    after = (
+        f"; after the first {steady['from_s']:.0f} s: {steady['mean_power_w_per_house']:.1f} W,"
+        f" overload {steady['overload_w_per_house']:.1f} W"
+        if steady["mean_power_w_per_house"] is not None
+        else ""
+    )
     click.echo(
         f"{'interrupted' if outcome.interrupted else 'done'}: {summary['emulated_s']:.0f} s "
         f"emulated in {summary['wall_s']:.1f} s; mean {summary['mean_power_w_per_house']:.0f} W "
         f"per house (limit {summary['limit_w_per_house']:.0f} W, overload "
-        f"{summary['overload_w_per_house']:.1f} W; after the first "
-        f"{steady['from_s']:.0f} s: {steady['mean_power_w_per_house']:.1f} W, overload "
-        f"{steady['overload_w_per_house']:.1f} W); results in {outcome.results}"
+        f"{summary['overload_w_per_house']:.1f} W{after}); results in {outcome.results}"
     )
     if outcome.interrupted:
         sys.exit(130)

@@ -264,6 +264,27 @@ def rare_gc() -> Iterator[None]:
         gc.unfreeze()
 
 
+def _steady(ledger, n: int, from_s: float) -> dict[str, Any]:
+    """The summary's figures after the warm-up (None when the run is no longer than it)."""
+    if ledger.elapsed_s <= 0:
+        return dict.fromkeys(
+            [
+                "mean_power_w_per_house",
+                "limit_w_per_house",
+                "overload_w_per_house",
+                "time_over_limit_fraction",
+            ],
+            None,
+        ) | {"from_s": from_s}
+    return {
+        "from_s": from_s,
+        "mean_power_w_per_house": ledger.mean(ledger.consumed_j) / n,
+        "limit_w_per_house": ledger.mean(ledger.limit_j) / n,
+        "overload_w_per_house": ledger.mean(ledger.overload_j) / n,
+        "time_over_limit_fraction": ledger.over_limit_s / ledger.elapsed_s,
+    }
+
+
 def summarize(
     scenario: Scenario,
     clusters: list[Cluster],
@@ -317,15 +338,7 @@ def summarize(
         "time_over_limit_fraction": (
             total.over_limit_s / total.elapsed_s if total.elapsed_s > 0 else 0.0
         ),
-        "steady_state": {
-            "from_s": min(warmup, t_end),
-            "mean_power_w_per_house": steady.mean(steady.consumed_j) / n,
-            "limit_w_per_house": steady.mean(steady.limit_j) / n,
-            "overload_w_per_house": steady.mean(steady.overload_j) / n,
-            "time_over_limit_fraction": (
-                steady.over_limit_s / steady.elapsed_s if steady.elapsed_s > 0 else 0.0
-            ),
-        },
+        "steady_state": _steady(steady, n, min(warmup, t_end)),
         "curtailed_kwh_per_house": sum(curtailed_kwh) / n,
         "curtailment_jain_index": jain_index(curtailed_kwh),
         "frames_sent": sum(r.frames_sent for r in reports),

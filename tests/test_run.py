@@ -156,3 +156,9 @@ def test_a_run_into_a_used_directory_leaves_nothing_of_the_earlier_run(tmp_path)
     assert max(frames.column("t_s").to_pylist()) <= 5.0
     assert not (short.results / "trace.pcap").exists()
     assert not (short.results / ".shards").exists()
+
+
+def test_a_run_shorter_than_its_warm_up_has_no_steady_state(tmp_path):
+    summary = run(tmp_path, scenario(duration_s=1.0)).summary
+    steady = summary["steady_state"]
+    assert steady["from_s"] == 1.0 and steady["overload_w_per_house"] is None
