@@ -159,6 +159,7 @@ def test_a_run_into_a_used_directory_leaves_nothing_of_the_earlier_run(tmp_path)
 
 
 def test_a_run_shorter_than_its_warm_up_has_no_steady_state(tmp_path):
-    summary = run(tmp_path, scenario(duration_s=1.0)).summary
+    summary = run(tmp_path, scenario(duration_s=0.5)).summary
+    assert 2 * summary["t0_s"] > 0.5
     steady = summary["steady_state"]
-    assert steady["from_s"] == 1.0 and steady["overload_w_per_house"] is None
+    assert steady["from_s"] == 0.5 and steady["overload_w_per_house"] is None
