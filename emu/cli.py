@@ -60,8 +60,9 @@ def validate(scenario: str) -> None:
 @click.option(
     "--workers",
     type=click.IntRange(min=1),
-    help="Processes that run the clusters (default: one per core, at most one per cluster). "
-    "The results do not depend on it.",
+    help="Processes that run the clusters (default: at least one per core, so that the "
+    "clusters spread evenly over the cores; at most one per cluster). The results do not "
+    "depend on it.",
 )
 def run(
     scenario: str,

@@ -10,7 +10,7 @@ import pytest
 
 from emu import clock
 from emu.metrics import PowerLedger, system_ledger
-from emu.runner import run_scenario, split_clusters
+from emu.runner import balanced_workers, run_scenario, split_clusters
 from emu.scenario import scenario_from_dict
 from emu.streams import RandomStreams
 from emu.world import build_world, plan_clusters
@@ -143,3 +143,15 @@ def test_system_ledger_is_the_event_by_event_ledger_and_ignores_the_split(seed):
         r.shuffle(parts)
         split = system_ledger((3000.0, 2000.0), parts, limits, 100.0)
         assert split == whole
+
+
+def test_default_workers_spread_the_clusters_evenly_over_the_cores():
+    for clusters in range(1, 40):
+        for cores in range(1, 10):
+            w = balanced_workers(clusters, cores)
+            assert min(clusters, cores) <= w <= clusters
+            if clusters > cores:  # no worker holds more than a core's share of clusters
+                assert -(-clusters // w) <= clusters / cores
+                fewer = w - 1
+                assert fewer < cores or -(-clusters // fewer) > clusters / cores  # the fewest
+    assert [balanced_workers(9, 2), balanced_workers(16, 2), balanced_workers(4, 2)] == [3, 2, 2]
