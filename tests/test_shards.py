@@ -29,7 +29,7 @@ def files(path):
 
 def test_results_are_the_same_bytes_whatever_the_number_of_workers(tmp_path):
     s = scenario_from_dict(THREE_LAYERS)
-    runs = {w: run_scenario(s, tmp_path / f"w{w}", workers=w) for w in (1, 2, 4)}
+    runs = {w: run_scenario(s, tmp_path / f"w{w}", workers=w) for w in (1, 2, 3, 4)}
     assert runs[1].summary["layers"] == 3
     reference = files(runs[1].results)
     assert {str(p) for p in reference} >= {"summary.json", "trace.pcap", "scenario.yaml"}
