@@ -64,7 +64,6 @@ class LocalShard:
         directory: Path | None,
         *,
         speed: float | None = None,
-        on_sample: Any = None,
     ) -> None:
         self.loop = clock.VirtualTimeLoop(speed=speed)
         self.results = ResultsDir(directory) if directory is not None else None
@@ -84,9 +83,7 @@ class LocalShard:
         for controller in world.controllers:
             controller.uplink = self._sender(controller.cluster)
         world.start(self.loop)
-        world.recorder.start_sampling(
-            self.loop, scenario.output.sample_interval_s, on_sample or (lambda t: None)
-        )
+        world.recorder.start_sampling(self.loop, scenario.output.sample_interval_s, lambda t: None)
 
     def _sender(self, cluster: int):
         def send(message: bytes) -> float:
@@ -94,10 +91,6 @@ class LocalShard:
             return self.loop.time()
 
         return send
-
-    @property
-    def frames_sent(self) -> int:
-        return self.world.medium.frames_sent
 
     def advance(self, until: float, inbox: list[Message]) -> tuple[list[Message], int]:
         """Deliver ``inbox`` at its arrival times, run every event due at or before ``until``,
@@ -181,11 +174,9 @@ class RemoteShard:
             target=_serve, args=(child, scenario, clusters, directory), daemon=True
         )
         self.process.start()
-        child.close()
-        self._pending = True  # the worker answers once it has built its world
+        child.close()  # the worker answers first once it has built its world
 
     def result(self) -> Any:
-        self._pending = False
         try:
             status, value = self.conn.recv()
         except EOFError:
@@ -196,11 +187,9 @@ class RemoteShard:
 
     def start_advance(self, until: float, inbox: list[Message]) -> None:
         self.conn.send(("advance", until, inbox))
-        self._pending = True
 
     def start_finish(self, t_end: float) -> None:
         self.conn.send(("finish", t_end))
-        self._pending = True
 
     def close(self) -> None:
         self.conn.close()
