@@ -407,7 +407,8 @@ class RemoteCluster:
 
 def cluster_period_s(scenario, cluster: Cluster) -> float:
     """The control period of a cluster of a distributed run (no relays): its superframe."""
-    return len(tdma_schedule(cluster.houses, scenario.topology.algorithm)) * scenario.slot_s
+    slots = len(tdma_schedule(cluster.houses, scenario.topology.algorithm))
+    return Superframe(0.0, scenario.slot_s, slots).period_s  # as the cluster's own superframe
 
 
 def build_hierarchy(scenario, streams, loop, controllers, supply):

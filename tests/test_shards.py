@@ -104,10 +104,7 @@ def test_clusters_are_split_into_groups_of_about_equal_houses():
     assert sorted(c for g in groups for c in g) == list(range(9))
     sizes = [sum(len(clusters[c].houses) for c in g) for g in groups]
     assert max(sizes) - min(sizes) <= 556
-    assert (
-        split_clusters(clusters, 20) == [[c] for c in range(9)]
-        or len(split_clusters(clusters, 20)) == 9
-    )
+    assert sorted(split_clusters(clusters, 20)) == [[c] for c in range(9)]  # one each
 
 
 def _random_changes(rng, n):
