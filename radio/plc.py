@@ -4,7 +4,8 @@ A point-to-point link, one direction: messages (DR payloads, as bytes) are seria
 after another at ``rate_bps`` (up to 1 Mbit/s in the paper), arrive ``latency_s`` after their
 last bit, and are lost with probability ``loss``. Delivery is a callback on the loop, or, for
 a receiver on another loop (a cluster run in another process), ``remote(arrival, message)``
-called at send time, which must deliver it there at ``arrival``.
+called at send time, which must deliver it there at ``arrival``. A link that is ``down`` (an
+outage) carries nothing: what is sent meanwhile is lost.
 
 ``src`` and ``dst`` are the short addresses of the link's ends, for traces; an ``observer``,
 when set, hears of every message at send time: ``observer(link, sent, arrival, message,
@@ -48,10 +49,17 @@ class PlcLink:
         self.busy_until = 0.0
         self.sent = 0
         self.lost = 0
+        self.down = False
 
     def send(self, message: bytes) -> float:
         """Queue ``message``; returns when it arrives (or would have, if lost)."""
         now = self.loop.time()
+        if self.down:  # an outage: nothing goes through, nothing is serialised
+            self.sent += 1
+            self.lost += 1
+            if self.observer is not None:
+                self.observer(self, now, now + self.latency_s, message, True)
+            return now + self.latency_s
         start = max(now, self.busy_until)
         self.busy_until = start + len(message) * 8 / self.rate_bps
         arrival = self.busy_until + self.latency_s

@@ -86,6 +86,8 @@ class BuildingWorld:
     relays: list = field(default_factory=list)
     upper: list = field(default_factory=list)
     backbone: list = field(default_factory=list)
+    attackers: list = field(default_factory=list)  # none in a building (the schema says so)
+    attacks: None = None
 
     @property
     def houses(self) -> list[Room]:

@@ -90,6 +90,7 @@ def build_hierarchy(
     if scenario.building is not None:
         return _central(scenario, streams, loop, controllers, supply or top_supply(scenario))
     backbone = scenario.backbone
+    failsafe = scenario.failsafe
     tree = controller_tree(len(controllers), scenario.topology.degree)
     addresses = area_addresses([len(level) for level in tree[:-1]])
     period_s = max(c.period_s for c in controllers)
@@ -136,6 +137,8 @@ def build_hierarchy(
                 offset_s=allocation_offset(
                     scenario.topology.algorithm, len(tree) - node.layer, period_s
                 ),
+                silent=failsafe.silent_children,
+                silent_after_periods=failsafe.silent_after_periods,
             )
             for child in node.children:
                 child_node = below[child]

@@ -6,8 +6,10 @@ emu trace show PCAP [--limit N] [filters]      one decoded frame a line
 emu trace house PCAP N [filters]               one house's reports and commands, with latency
 emu trace export PCAP [--csv FILE] [--parquet FILE] [filters]   one row per frame
 emu trace wireshark [--install] [--folder DIR] the dr-emu dissector for Wireshark and tshark
+emu trace wireshark-keys PCAP --key FILE --out DIR   Wireshark's key and address tables
 
 Filters: --from/--to S, --channel C (repeatable), --type T, --node ID, --outcome O.
+--key FILE (a key file, docs/security.md) checks the MICs of secured frames and decrypts them.
 Failed frames are attributed to a link by the run's frame log beside the trace (frames/,
 exact), or with --no-log by good copies and TDMA slots (emu.study.trace).
 """
@@ -24,6 +26,7 @@ from typing import Any
 import click
 
 from emu.cli.common import fail, print_table
+from emu.scenario.security import KeyFileError, read_key_file
 from emu.study.trace import (
     DR_TYPES,
     EXPORT_COLUMNS,
@@ -43,15 +46,28 @@ from emu.study.trace import (
     house_timeline,
     summarize_backbone,
     summarize_trace,
+    wireshark_tables,
 )
 from radio.pcap import PcapError, linktype_of
 from radio.plc_pcap import LINKTYPE_WIRESHARK_UPPER_PDU, read_backbone
 from radio.trace import MAC_TYPES
 
+DEFAULT_KEY_INDEX = 1  # of a key file's line that gives none (security.key_index's default)
+Keys = dict[int, bytes] | None
 
-def _open(path: str, use_log: bool) -> Trace:
+
+def _keys(path: str | None) -> Keys:
+    if path is None:
+        return None
+    try:
+        return read_key_file(path, DEFAULT_KEY_INDEX)
+    except KeyFileError as e:
+        fail(f"emu trace: {e}")
+
+
+def _open(path: str, use_log: bool, keys: Keys = None) -> Trace:
     log = frame_log_beside(path) if use_log else None
-    return Trace(path, frame_log=log)
+    return Trace(path, frame_log=log, keys=keys)
 
 
 def _guarded(trace: Trace, items: Iterator[Any]) -> Iterator[Any]:
@@ -65,8 +81,8 @@ def _guarded(trace: Trace, items: Iterator[Any]) -> Iterator[Any]:
         click.echo(f"emu trace: {trace.path}: last record cut short (a run that died?)", err=True)
 
 
-def _frames(path: str, use_log: bool, keep: TraceFilter) -> Iterator[TraceFrame]:
-    trace = _open(path, use_log)
+def _frames(path: str, use_log: bool, keep: TraceFilter, keys: Keys = None) -> Iterator[TraceFrame]:
+    trace = _open(path, use_log, keys)
     return (t for t in _guarded(trace, iter(trace)) if keep.matches(t))
 
 
@@ -81,6 +97,8 @@ def _node_type(value: str) -> int:
 # which a trace's frames can only have ok, fcs and fec (the others leave no PSDU to capture).
 OUTCOMES = ["ok", "bad", "fcs", "fec", "sfd", "phr", "truncated", "mac", "half-duplex", "rx-off"]
 OUTCOMES += ["lost"]  # a backbone message the PLC link lost
+# The incoming frame security procedure's (a secured frame rejected: docs/security.md).
+OUTCOMES += ["mic", "replay", "unavailable-key", "improper-security", "unsupported-security"]
 
 
 def filters(command: Callable) -> Callable:
@@ -106,6 +124,12 @@ def filters(command: Callable) -> Callable:
             "not), sfd, phr, ... (house: attempts that left no frame in the trace).",
         ),
         click.option("--no-log", is_flag=True, help="Ignore the run's frame log beside the trace."),
+        click.option(
+            "--key",
+            "key_file",
+            type=click.Path(dir_okay=False),
+            help="The network's key file: check the MICs of secured frames and decrypt them.",
+        ),
     ]
 
     def wrapped(**kw: Any) -> Any:
@@ -117,7 +141,7 @@ def filters(command: Callable) -> Callable:
             kw.pop("node"),
             frozenset(kw.pop("outcomes")) or None,
         )
-        return command(keep=keep, **kw)
+        return command(keep=keep, keys=_keys(kw.pop("key_file")), **kw)
 
     wrapped.__name__, wrapped.__doc__ = command.__name__, command.__doc__
     for option in reversed(options):
@@ -142,22 +166,26 @@ def trace() -> None:
 @click.argument("pcap", type=click.Path(dir_okay=False))
 @click.option("--top", default=20, show_default=True, help="Show the N lossiest nodes and links.")
 @filters
-def summary(pcap: str, top: int, keep: TraceFilter, no_log: bool) -> None:
+def summary(pcap: str, top: int, keep: TraceFilter, keys: Keys, no_log: bool) -> None:
     """Frames per type, node and channel; loss per link; RSS. Frames that failed their FCS
     count on a node or link only when attributed to it. Given backbone.pcap: messages per
     type and link, losses, delays."""
     if _is_backbone(pcap):
         _backbone_summary(pcap, keep)
         return
-    trace = _open(pcap, not no_log)
+    trace = _open(pcap, not no_log, keys)
     s = summarize_trace(t for t in _guarded(trace, iter(trace)) if keep.matches(t))
     span = "" if s.first_s is None else f", {s.first_s:.3f} s to {s.last_s:.3f} s"
     names = {"log": "the run's frame log", "copy": "good copies", "slot": "TDMA slot"}
     how = ", ".join(f"{n} by {names.get(k, k)}" for k, n in sorted(s.attributed_by.items()))
     click.echo(
         f"{pcap}: {s.frames} frames, {s.fcs_bad} failed the FCS ({s.attributed_bad} attributed "
-        f"to their link{': ' + how if how else ''}; {s.fcs_bad - s.attributed_bad} not){span}\n"
+        f"to their link{': ' + how if how else ''}; {s.fcs_bad - s.attributed_bad} not){span}"
     )
+    if s.secured:
+        mic = ", ".join(f"{n} {what}" for what, n in sorted(s.mic.items()))
+        click.echo(f"{s.secured} secured, MIC: {mic}")
+    click.echo()
     if not s.frames:
         return
     types = [*s.types.most_common(), ["(failed the FCS)", s.fcs_bad]]
@@ -237,7 +265,7 @@ def _backbone_summary(pcap: str, keep: TraceFilter) -> None:
 @click.argument("pcap", type=click.Path(dir_okay=False))
 @click.option("--limit", type=click.IntRange(min=0), help="Stop after N frames.")
 @filters
-def show(pcap: str, limit: int | None, keep: TraceFilter, no_log: bool) -> None:
+def show(pcap: str, limit: int | None, keep: TraceFilter, keys: Keys, no_log: bool) -> None:
     """One decoded frame a line: time, channel, src -> dst, MAC type, RSS, FCS, DR message.
     A backbone trace (backbone.pcap): one message a line (--limit and --from/--to apply)."""
     shown = 0
@@ -250,7 +278,7 @@ def show(pcap: str, limit: int | None, keep: TraceFilter, no_log: bool) -> None:
                     click.echo(format_backbone(r))
                     shown += 1
             return
-        for t in _frames(pcap, not no_log, keep):
+        for t in _frames(pcap, not no_log, keep, keys):
             if limit is not None and shown >= limit:
                 break
             click.echo(format_frame(t))
@@ -272,11 +300,11 @@ def _is_backbone(path: str) -> bool:
 @click.argument("pcap", type=click.Path(dir_okay=False))
 @click.argument("house", type=click.IntRange(min=0))
 @filters
-def house(pcap: str, house: int, keep: TraceFilter, no_log: bool) -> None:
+def house(pcap: str, house: int, keep: TraceFilter, keys: Keys, no_log: bool) -> None:
     """One house's timeline: its reports and the commands to it (relayed ones too), the copies
     in the trace, the addressed receiver's outcome (with the frame log) and each command's
     latency from the house's last report that got through."""
-    trace = _open(pcap, not no_log)
+    trace = _open(pcap, not no_log, keys)
     txs = (tx for tx in _guarded(trace, trace.transmissions()) if keep.matches_transmission(tx))
     latencies = []
     try:
@@ -302,7 +330,12 @@ def house(pcap: str, house: int, keep: TraceFilter, no_log: bool) -> None:
 @click.option("--parquet", "parquet_path", type=click.Path(dir_okay=False), help="Parquet output.")
 @filters
 def export(
-    pcap: str, csv_path: str | None, parquet_path: str | None, keep: TraceFilter, no_log: bool
+    pcap: str,
+    csv_path: str | None,
+    parquet_path: str | None,
+    keep: TraceFilter,
+    keys: Keys,
+    no_log: bool,
 ) -> None:
     """One row per frame, the DR message's fields as columns (addresses as integers, RSS in
     dBm; lists in CSV as ';'-joined values)."""
@@ -318,7 +351,7 @@ def export(
     if writer is not None:
         writer.writerow(names)
     rows = 0
-    for t in _frames(pcap, not no_log, keep):
+    for t in _frames(pcap, not no_log, keep, keys):
         row = export_row(t)
         if writer is not None:
             writer.writerow([csv_cell(row[n]) for n in names])
@@ -365,3 +398,30 @@ dremu.reported.
 The backbone trace (backbone.pcap): dremu_plc.src, dremu_plc.dst, dremu_plc.lost,
 dremu_plc.sent, dremu_plc.delay, and the same dremu fields."""
     )
+
+
+@trace.command("wireshark-keys")
+@click.argument("pcap", type=click.Path(dir_okay=False))
+@click.option("--key", "key_file", required=True, type=click.Path(dir_okay=False), help="Key file.")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Directory to write.")
+@click.option("--pan", default="0x1234", show_default=True, type=_node_type, help="The PAN ID.")
+def wireshark_keys(pcap: str, key_file: str, out: str, pan: int) -> None:
+    """Wireshark's tables for a secured trace: the keys (ieee802154_keys) and the extended
+    address of every node's short address in it (802154_addresses), which the nonce needs;
+    then WIRESHARK_CONFIG_DIR=OUT tshark -r PCAP checks and decrypts the secured frames."""
+    keys = _keys(key_file)
+    assert keys is not None
+    trace = _open(pcap, False)
+    addresses = {
+        a
+        for t in _guarded(trace, iter(trace))
+        if t.trusted
+        for a in (t.frame.src, t.frame.dst)
+        if a is not None
+    }
+    directory = Path(out)
+    directory.mkdir(parents=True, exist_ok=True)
+    for name, text in wireshark_tables(keys, addresses, pan).items():
+        (directory / name).write_text(text)
+    click.echo(f"{out}: {len(keys)} keys, {len(addresses)} addresses; now")
+    click.echo(f"  WIRESHARK_CONFIG_DIR={out} tshark -r {pcap}")

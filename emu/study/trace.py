@@ -18,6 +18,11 @@ its addresses or its message: it is **attributed** to a link only by something e
 
 A failed frame that none attributes is counted on its channel only: it makes no node and
 no link of its own.
+
+With the network's keys (``emu trace ... --key FILE``) secured frames are checked and decrypted
+(the senders' extended addresses come from the address plan); `wireshark_tables` writes what
+Wireshark needs to do the same: its ``ieee802154_keys`` table and the short-to-extended
+address table (``802154_addresses``) for a frame's nonce.
 """
 
 from __future__ import annotations
@@ -25,12 +30,12 @@ from __future__ import annotations
 import math
 import os
 from collections import Counter
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
-from devices.addresses import house_address
+from devices.addresses import AddressPlanError, extended_address, house_address
 from devices.messages import (
     AggregateReport,
     Command,
@@ -96,6 +101,15 @@ class TraceFrame:
     @property
     def mac_type(self) -> str | None:
         return self.frame.mac_type if self.trusted else None
+
+
+def node_extended_address(short: int) -> int | None:
+    """The extended address of the node with this short address (None: no node has it, as
+    in a header with bit errors)."""
+    try:
+        return extended_address(short)
+    except AddressPlanError:
+        return None
 
 
 def with_message(frame: CapturedFrame) -> TraceFrame:
@@ -386,11 +400,14 @@ class Trace:
     ``frame_log``: the run's frame log directory, for exact attribution (see the module)."""
 
     def __init__(
-        self, path: str | os.PathLike[str], frame_log: str | os.PathLike[str] | None = None
+        self,
+        path: str | os.PathLike[str],
+        frame_log: str | os.PathLike[str] | None = None,
+        keys: Mapping[int, bytes] | None = None,
     ) -> None:
         self.path = path
         self.frame_log = frame_log
-        self._reader = TraceReader(path)
+        self._reader = TraceReader(path, keys, node_extended_address)
 
     @property
     def truncated(self) -> bool:
@@ -503,10 +520,16 @@ def format_frame(t: TraceFrame) -> str:
         what = f"[{t.dr_type or '?'}{by}; as received: "
         what += (describe(t.message) if t.message is not None else (t.error or "-")) + "]"
     rx = "" if t.rx is None else f" rx={address_text(t.rx)}"
+    secured = f" [{f.security} mic={mic_text(f.mic_ok)}]" if f.security else ""
     return (
         f"{f.t_s:14.6f} ch={ch:>3} {ends:<16} {t.mac_type or '?':<6} rss={rss:>9} "
-        f"fcs={_fcs_text(f.fcs_ok):<4}{rx} {what}"
+        f"fcs={_fcs_text(f.fcs_ok):<4}{rx}{secured} {what}"
     ).rstrip()
+
+
+def mic_text(ok: bool | None) -> str:
+    """A secured frame's MIC: checked good, bad, or not checked (no key)."""
+    return "unchecked" if ok is None else "ok" if ok else "bad"
 
 
 def backbone_type(r: BackboneRecord) -> str | None:
@@ -572,7 +595,7 @@ EXPORT_COLUMNS: list[tuple[str, str]] = [
     ("curtailable_w", "int64"), ("held_mask", "int32"), ("load_power_w", "list<int32>"),
     ("load_demanded", "list<bool>"), ("load_held", "list<bool>"), ("hold_mask", "int32"),
     ("limit_w", "int64"), ("period", "int64"), ("houses", "int32"), ("reported", "int32"),
-    ("dr", "string"), ("error", "string"),
+    ("dr", "string"), ("error", "string"), ("security", "string"), ("mic", "string"),
 ]  # fmt: skip
 """src, dst, pan, seq, mac_type: the header as received; link_src, link_dst: as trusted
 (attributed for a failed frame); the DR fields: as decoded (noise when fcs_ok is "bad")."""
@@ -617,6 +640,7 @@ def export_row(t: TraceFrame) -> dict[str, object]:
         "lqi": f.lqi, "link_src": link[0], "link_dst": link[1], "rx": t.rx,
         "outcome": t.outcome, "dr_type": _type_name(t.message),
         "dr": describe(t.message) if t.message is not None else None, "error": t.error,
+        "security": f.security, "mic": None if f.security is None else mic_text(f.mic_ok),
     }  # fmt: skip
     row |= message_fields(t.message)
     return row
@@ -683,6 +707,8 @@ class TraceSummary:
 
     frames: int = 0
     fcs_bad: int = 0
+    secured: int = 0
+    mic: Counter[str] = field(default_factory=Counter)  # ok, bad, unchecked
     attributed_bad: int = 0
     attributed_by: Counter[str] = field(default_factory=Counter)  # "log", "copy", "slot"
     first_s: float | None = None
@@ -700,6 +726,9 @@ class TraceSummary:
     def add(self, t: TraceFrame) -> None:
         f = t.frame
         self.frames += 1
+        if f.security is not None:
+            self.secured += 1
+            self.mic[mic_text(f.mic_ok)] += 1
         failed = f.fcs_ok is False
         self.first_s = f.t_s if self.first_s is None else self.first_s
         self.last_s = f.t_s
@@ -799,3 +828,16 @@ def format_timeline_entry(e: TimelineEntry) -> str:
         f"{tx.t_s:14.6f} ch={tx.channel:>3} {e.direction:<7} {ends:<16} {copies}{outcome}"
         f"{latency}  {what}"
     )
+
+
+def wireshark_tables(
+    keys: Mapping[int, bytes], addresses: Iterable[int], pan: int
+) -> dict[str, str]:
+    """The Wireshark user tables (file name: text) that let it check and decrypt our frames:
+    the keys, and every node's short address with its extended one (the nonce needs it)."""
+    keys_text = "".join(
+        f'"{key.hex()}","{index}","No hash"\n' for index, key in sorted(keys.items())
+    )
+    nodes = sorted({a for a in addresses if node_extended_address(a) is not None})
+    addresses_text = "".join(f'"{a:04x}","{pan:04x}",{extended_address(a):016x}\n' for a in nodes)
+    return {"ieee802154_keys": keys_text, "802154_addresses": addresses_text}
