@@ -41,13 +41,14 @@ class ApplianceSpec:
 class Load:
     """One appliance unit: the user's wish (``demanded``) and the gateway's hold (``held``)."""
 
-    __slots__ = ("spec", "unit", "demanded", "held")
+    __slots__ = ("spec", "unit", "demanded", "held", "bit")
 
     def __init__(self, spec: ApplianceSpec, unit: int, demanded: bool) -> None:
         self.spec = spec
         self.unit = unit
         self.demanded = demanded
         self.held = False
+        self.bit = 0  # its bit in its house's masks (set by the house: curtailable loads only)
 
     @property
     def curtailable(self) -> bool:

@@ -27,6 +27,13 @@ class PowerListener(Protocol):
 class House:
     """Appliance units of one house, switched on and off by their users (Poisson processes)."""
 
+    # A run has one per house (a million in the largest): no per-instance dict.
+    __slots__ = (
+        "index", "listener", "user_overrides", "_rng", "_draws", "_next_draw", "loads",
+        "curtailable", "demanded_bits", "held_bits", "demand_w", "consumed_w", "_loop", "_due",
+        "_next",
+    )  # fmt: skip
+
     def __init__(
         self,
         index: int,
@@ -50,10 +57,11 @@ class House:
         ]
         # Low-priority loads in the predefined shed order (first listed, first off).
         self.curtailable: list[Load] = [load for load in self.loads if load.curtailable]
-        self._bit = {id(load): 1 << i for i, load in enumerate(self.curtailable)}
+        for i, load in enumerate(self.curtailable):
+            load.bit = 1 << i
         # The curtailable loads' state as bit masks (bit i = i-th in shed order), kept up to
         # date on every change, so that a meter reads them in O(1).
-        self.demanded_bits = sum(self._bit[id(x)] for x in self.curtailable if x.demanded)
+        self.demanded_bits = sum(x.bit for x in self.curtailable if x.demanded)
         self.held_bits = 0
         self.demand_w = sum(load.power_w for load in self.loads if load.demanded)
         self.consumed_w = sum(load.power_w for load in self.loads if load.running)
@@ -111,9 +119,9 @@ class House:
         load.demanded = not load.demanded
         if load.demanded and load.held and self.user_overrides:
             load.held = False
-            self.held_bits &= ~self._bit[id(load)]
+            self.held_bits &= ~load.bit
         if load.curtailable:
-            self.demanded_bits ^= self._bit[id(load)]
+            self.demanded_bits ^= load.bit
         sign = 1.0 if load.demanded else -1.0
         d_demand = sign * load.power_w
         d_consumed = (load.running - was_running) * load.power_w
@@ -131,7 +139,7 @@ class House:
             return
         was_running = load.running
         load.held = held
-        self.held_bits ^= self._bit[id(load)]
+        self.held_bits ^= load.bit
         d_consumed = (load.running - was_running) * load.power_w
         if d_consumed:
             self.consumed_w += d_consumed

@@ -15,6 +15,7 @@ costs about 1 us and the headline run carries about 1.7 million frames an hour.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
@@ -180,8 +181,10 @@ class ItuP1238:
 
 
 class BlockSampler:
-    """Python floats from ``draw(rng, n)``, ``block`` at a time: ``next()`` costs a list step,
-    not a numpy call. The stream is a pure function of the generator's state."""
+    """Python floats from ``draw(rng, n)``, ``block`` at a time: ``next()`` costs an iterator
+    step, not a numpy call. The block is kept as an ``array('d')`` (8 bytes a value, not a
+    list of float objects: 32), which matters with a radio per house. The stream is a pure
+    function of the generator's state."""
 
     __slots__ = ("_draw", "_rng", "_block", "_it")
 
@@ -200,7 +203,7 @@ class BlockSampler:
         try:
             return next(self._it)
         except StopIteration:
-            self._it = iter(self._draw(self._rng, self._block).tolist())
+            self._it = iter(array("d", self._draw(self._rng, self._block).tobytes()))
             return next(self._it)
 
     __call__ = next

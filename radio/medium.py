@@ -112,6 +112,13 @@ class Radio:
     ``on_ack(seq, event)``: the same for acknowledgement frames (a MAC with retransmissions).
     """
 
+    # A run has one per house (a million in the largest): no per-instance dict.
+    __slots__ = (
+        "medium", "address", "position", "channel", "pan", "on_frame", "on_ack", "security",
+        "sniff", "tx_gain", "dsn", "rx_start", "rx_end", "rx_window", "tx_start", "tx_end",
+        "mean_mw_from", "fading", "errors",
+    )  # fmt: skip
+
     def __init__(
         self,
         medium: Medium,

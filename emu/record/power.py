@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+from array import array
 from collections.abc import Callable, Sequence
 
 import pyarrow as pa
@@ -55,7 +56,8 @@ class PowerRecorder:
         # The clusters whose houses it listens to, the only ones it samples.
         self.own = sorted({self.cluster_of[house.index] for house in houses})
         self.sample_total = sample_total
-        self.changes: list[tuple[float, float, float]] = []
+        # (t, d_demand_w, d_consumed_w) of every change, flat: 24 bytes a change, not 136.
+        self.changes = array("d")
         self._sampled = -1.0
         for house in houses:
             ledger = self.clusters[self.cluster_of[house.index]]
@@ -80,7 +82,7 @@ class PowerRecorder:
     def house_changed(self, house: House, t: float, d_demand_w: float, d_consumed_w: float) -> None:
         self.clusters[self.cluster_of[house.index]].change(t, d_demand_w, d_consumed_w)
         self.total.change(t, d_demand_w, d_consumed_w)
-        self.changes.append((t, d_demand_w, d_consumed_w))
+        self.changes.extend((t, d_demand_w, d_consumed_w))
         # Curtailed energy of this house: integrate its previous curtailed power up to t.
         i = house.index
         previous_curtailed = (house.demand_w - d_demand_w) - (house.consumed_w - d_consumed_w)

@@ -191,7 +191,7 @@ class LocalShard:
             ledgers={c: recorder.clusters[c] for c in recorder.own},
             curtailed_j=recorder.curtailed_j,
             initial_w=recorder.initial,
-            changes=np.array(recorder.changes, dtype=np.float64).reshape(-1, 3),
+            changes=np.frombuffer(recorder.changes, dtype=np.float64).reshape(-1, 3),
             period_s=world.period_s,
             frames_sent=world.medium.frames_sent,
             frames_lost=world.medium.frames_lost,
