@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
+from typing import Any
 
 import numpy as np
 
@@ -280,19 +281,47 @@ def _uniforms(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 class _UniformBlock:
-    """Views of ``n`` uniforms at a time into a block drawn ahead: no numpy draw per frame."""
+    """``n`` uniforms at a time from a block of ``size`` set aside in the stream: its draws
+    are made as they are taken, from a copy of the generator as it was where the block starts
+    (the generator itself skipped past the block, ``advance``), so a receiver keeps a state of
+    a few dozen bytes, not ``size`` doubles (8 KB a house, 512 KB a controller). A uniform
+    double is one 64-bit draw, so the values are those of ``rng.random(size)`` drawn there.
+    A bit generator that cannot advance has its block drawn and kept."""
 
-    __slots__ = ("_rng", "_size", "_buf", "_at")
+    __slots__ = ("_rng", "_size", "_block", "_at", "_end")
 
     def __init__(self, rng: np.random.Generator, size: int) -> None:
         self._rng, self._size = rng, size
-        self._buf, self._at = np.empty(0), 0
+        self._block: Any = None  # a generator at the block's next draw, or the block drawn
+        self._at = self._end = 0
 
     def take(self, n: int) -> np.ndarray:
         at = self._at
-        if at + n > len(self._buf):
+        if at + n > self._end:
             if n > self._size:
                 return self._rng.random(n)
-            self._buf, at = self._rng.random(self._size), 0
+            self._block, at, self._end = _set_aside(self._rng, self._size), 0, self._size
         self._at = at + n
-        return self._buf[at : at + n]
+        block = self._block
+        if isinstance(block, np.ndarray):
+            return block[at : at + n]
+        return block.random(n)
+
+
+def _set_aside(rng: Any, n: int) -> Any:
+    """The next ``n`` uniforms of ``rng``, to be drawn later: a generator at them (``rng`` is
+    moved past them), or, when the bit generator cannot advance, the uniforms drawn now."""
+    ahead = getattr(rng, "ahead", None)
+    if ahead is not None:  # a stream that does it itself (emu's parked streams)
+        return ahead(n)
+    bits = rng.bit_generator
+    if not isinstance(bits, np.random.PCG64 | np.random.PCG64DXSM):  # one draw, one step
+        return rng.random(n)
+    now = bits.state
+    copy = np.random.Generator(type(bits)(0))
+    copy.bit_generator.state = now
+    bits.advance(n)
+    moved = bits.state
+    moved["has_uint32"], moved["uinteger"] = now["has_uint32"], now["uinteger"]
+    bits.state = moved  # (advance forgets a buffered 32-bit half: the copy's, not ours)
+    return copy

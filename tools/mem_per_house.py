@@ -43,6 +43,17 @@ def census(objects: list) -> Counter[str]:
     return sizes
 
 
+def warm_up(base) -> None:
+    """A small world built and run, so what a process makes once is made before tracing."""
+    small = with_overrides(base, {"houses.count": 200, "topology.clusters": 2})
+    with tempfile.TemporaryDirectory() as tmp, rare_gc():
+        shard = LocalShard(small, [0, 1], Path(tmp) / "warm")
+        for t in (10.0, 20.0, 30.0):
+            shard.advance(t, [])
+        shard.flush()
+        shard.finish()
+
+
 def measure(scenario_path: Path, houses: int, duration: float, by: str, top: int) -> dict:
     base = load_scenario(scenario_path)
     per_cluster = base.houses.count / base.topology.clusters
@@ -53,6 +64,7 @@ def measure(scenario_path: Path, houses: int, duration: float, by: str, top: int
         overrides |= {"area.width_m": base.area.width_m * scale}
         overrides |= {"area.height_m": base.area.height_m * scale}
     scenario = with_overrides(base, overrides)
+    warm_up(base)  # imports, codec tables, caches: made once per process, not per house
     gc.collect()
     tracemalloc.start(1)
     before = tracemalloc.take_snapshot()
@@ -69,10 +81,11 @@ def measure(scenario_path: Path, houses: int, duration: float, by: str, top: int
         shard.flush()
         gc.collect()
         after = tracemalloc.take_snapshot()
-        traced, _ = tracemalloc.get_traced_memory()
         tracemalloc.stop()
-        kinds = census(gc.get_objects())
         stats = after.compare_to(before, "lineno" if by == "line" else "filename")
+        del before, after  # (their traces are millions of tuples)
+        gc.collect()
+        kinds = census(gc.get_objects())
         frames = shard.world.medium.frames_sent
         shard.finish()
         del shard

@@ -96,7 +96,7 @@ def build_cluster(
     relay_of: dict[int, int] = {}
     for h in cluster.houses:
         a = house_address(h)
-        house_radios[h] = Radio(medium, a, tuple(positions[h]), c, streams.generator(f"radio/{a}"))
+        house_radios[h] = Radio(medium, a, tuple(positions[h]), c, streams.parked(f"radio/{a}"))
         if relay_radios:
             relay = choose_relay(
                 medium, radio, house_radios[h], relay_radios, topology.relay.direct_snr_db

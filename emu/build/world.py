@@ -173,7 +173,7 @@ def build_world(
 
     specs = appliance_specs(scenario)
     houses = [
-        House(h, specs, streams.generator(f"house/{h}/users"))
+        House(h, specs, streams.parked(f"house/{h}/users"))
         for h in sorted(h for cluster in built for h in cluster.houses)
     ]
     house_of = {house.index: house for house in houses}

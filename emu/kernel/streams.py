@@ -8,8 +8,14 @@ another, and the same seed reproduces every run byte for byte.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+
+# PCG64's seeding (numpy's pcg64_set_seed, the PCG paper's srandom_r): the 128-bit LCG.
+_PCG_MULTIPLIER = (2549297995355413924 << 64) + 4865540595714422341
+_MASK_128 = (1 << 128) - 1
 
 
 def _spawn_key(name: str) -> tuple[int, ...]:
@@ -33,7 +39,88 @@ class RandomStreams:
         seq = np.random.SeedSequence(entropy=self.seed, spawn_key=key)
         return np.random.Generator(np.random.PCG64(seq))
 
+    def parked(self, name: str) -> ParkedStream:
+        """The stream of ``generator(name)``, the same draws, kept as its state alone: for
+        components a run has by the hundred thousand (a house's users, a house's radio)."""
+        key = _spawn_key(self.prefix + name)
+        seq = np.random.SeedSequence(entropy=self.seed, spawn_key=key)
+        words = [int(w) for w in seq.generate_state(4, np.uint64)]
+        initstate, initseq = words[0] << 64 | words[1], words[2] << 64 | words[3]
+        inc = (initseq << 1 | 1) & _MASK_128
+        state = (inc + initstate) & _MASK_128  # one LCG step from 0, plus the seed
+        return ParkedStream((state * _PCG_MULTIPLIER + inc) & _MASK_128, inc)
+
     def child(self, prefix: str) -> RandomStreams:
         """The streams of a part of an experiment: every name below is prefixed by
         ``prefix/``, so two parts built alike (the same addresses, say) draw apart."""
         return RandomStreams(self.seed, f"{self.prefix}{prefix}/")
+
+
+class ParkedStream:
+    """A numpy PCG64 stream kept as its state alone: four ints (about 160 bytes, against about
+    1 KB for a Generator with its PCG64, SeedSequence and lock). A draw puts the state into the
+    one Generator the process shares among parked streams, if it holds another's (saving that
+    one's first), and draws from it: the same numpy code on the same state, so the same values
+    as the stream's own Generator would give, call for call. Consecutive draws of one stream
+    cost nothing more; a switch of stream about 3 us.
+
+    Any Generator method can be called (``random``, ``standard_exponential``, ``choice``...);
+    the method is looked up when called, so a bound one kept for later draws from the right
+    state still."""
+
+    __slots__ = ("_state", "_inc", "_has_uint32", "_uinteger")
+
+    def __init__(self, state: int, inc: int, has_uint32: int = 0, uinteger: int = 0) -> None:
+        self._state, self._inc = state, inc
+        self._has_uint32, self._uinteger = has_uint32, uinteger
+
+    def _unpark(self) -> np.random.Generator:
+        shared = _SHARED
+        owner = shared.owner
+        if owner is not self:
+            bits = shared.generator.bit_generator
+            if owner is not None:  # it keeps drawing from where it was
+                s = bits.state
+                owner._state, owner._inc = s["state"]["state"], s["state"]["inc"]
+                owner._has_uint32, owner._uinteger = s["has_uint32"], s["uinteger"]
+            bits.state = {
+                "bit_generator": "PCG64",
+                "state": {"state": self._state, "inc": self._inc},
+                "has_uint32": self._has_uint32,
+                "uinteger": self._uinteger,
+            }
+            shared.owner = self
+        return shared.generator
+
+    def ahead(self, n: int) -> ParkedStream:
+        """A copy of this stream as it is now, and this one moved on by ``n`` 64-bit draws
+        (``n`` uniform doubles): the copy draws them later, when they are wanted."""
+        bits = self._unpark().bit_generator
+        now = bits.state
+        copy = ParkedStream(now["state"]["state"], now["state"]["inc"], now["has_uint32"])
+        copy._uinteger = now["uinteger"]
+        bits.advance(n)
+        moved = bits.state
+        moved["has_uint32"], moved["uinteger"] = now["has_uint32"], now["uinteger"]
+        bits.state = moved  # (advance forgets a buffered 32-bit half: the copy's, not ours)
+        return copy
+
+    def __getattr__(self, name: str) -> Callable[..., Any]:
+        if name.startswith("__"):
+            raise AttributeError(name)
+
+        def draw(*args: Any, **kwargs: Any) -> Any:
+            return getattr(self._unpark(), name)(*args, **kwargs)
+
+        return draw
+
+
+class _Shared:
+    """The process's one Generator of parked streams, and whose state it holds."""
+
+    def __init__(self) -> None:
+        self.generator = np.random.Generator(np.random.PCG64(0))
+        self.owner: ParkedStream | None = None
+
+
+_SHARED = _Shared()
