@@ -14,6 +14,7 @@ houses per cluster), so per-cluster costs show as their share of a house.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import gc
 import resource
 import sys
@@ -36,10 +37,8 @@ def census(objects: list) -> Counter[str]:
     """Shallow bytes of live objects by type name."""
     sizes: Counter[str] = Counter()
     for o in objects:
-        try:
+        with contextlib.suppress(TypeError):  # (a few C types have no size)
             sizes[type(o).__qualname__] += sys.getsizeof(o)
-        except TypeError:
-            pass
     return sizes
 
 
@@ -99,9 +98,11 @@ def measure(scenario_path: Path, houses: int, duration: float, by: str, top: int
     print(f"-- by {by} (B/house)")
     for s in stats[:top]:
         where = s.traceback[0]
-        name = str(Path(where.filename).resolve().relative_to(ROOT)) if ROOT in Path(
-            where.filename
-        ).resolve().parents else where.filename
+        name = (
+            str(Path(where.filename).resolve().relative_to(ROOT))
+            if ROOT in Path(where.filename).resolve().parents
+            else where.filename
+        )
         place = f"{name}:{where.lineno}" if by == "line" else name
         print(f"{s.size_diff / houses:10,.0f}  {s.count_diff / houses:8.1f} blocks  {place}")
     print("-- live objects by type, shallow (B/house)")
