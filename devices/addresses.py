@@ -10,6 +10,14 @@ Every address function checks its range, so a network too large for the plan fai
 built, with the limit named, instead of two nodes sharing an address. The scenario schema
 checks the same limits up front (``plan_problems``).
 
+A network of more houses than the plan has room for (``MAX_HOUSES``) numbers its houses per
+PAN instead (``pan_scoped``): each cluster is a PAN of its own, on its own channel, and a
+house's short address is HOUSE_BASE plus its place in its cluster (its number in the DR
+messages too: `house_number`); controllers, relays and the layers above keep their global
+addresses. A short address is only ever unique within a PAN (IEEE 802.15.4), so this is what
+a real network that large would do. Every network that fits the global plan keeps it (its
+bytes do not change).
+
 Every node also has a 64-bit extended address (its EUI-64), which frame security needs: the
 CCM* nonce starts with the sender's. It is the short address under a locally administered
 prefix (``EXTENDED_BASE``: the U/L bit of the first octet set, "DR" in the next two), so it is
@@ -44,6 +52,11 @@ def _check(kind: str, index: int, limit: int) -> None:
         raise AddressPlanError(
             f"{kind} {index}: the address plan has room for {limit} (0..{limit - 1})"
         )
+
+
+def pan_scoped(houses: int) -> bool:
+    """Whether a network of ``houses`` numbers its houses per PAN (the global plan is full)."""
+    return houses > MAX_HOUSES
 
 
 def house_address(house: int) -> int:
@@ -100,14 +113,25 @@ def area_addresses(layer_sizes: list[int]) -> list[list[int]]:
 
 
 def plan_problems(
-    houses: int, clusters: int, relays: int, layer_sizes: list[int]
+    houses: int,
+    clusters: int,
+    relays: int,
+    layer_sizes: list[int],
+    largest_cluster: int | None = None,
 ) -> list[tuple[str, str]]:
     """What of a network does not fit the plan, as (what to blame, message) pairs: ``houses``,
-    ``clusters``, ``relays`` in all, and the number of controllers in each upper layer, top
-    first."""
+    ``clusters``, ``relays`` in all, the number of controllers in each upper layer, top
+    first, and the houses of the largest cluster (by default all of them)."""
     problems = []
-    if houses > MAX_HOUSES:
-        problems.append(("houses", f"{houses} houses: the address plan has room for {MAX_HOUSES}"))
+    largest = houses if largest_cluster is None else largest_cluster
+    if pan_scoped(houses) and largest > MAX_HOUSES:
+        problems.append(
+            (
+                "houses",
+                f"{houses} houses, {largest} in a cluster: the address plan has room for "
+                f"{MAX_HOUSES} (in all, or per cluster: raise topology.clusters)",
+            )
+        )
     if clusters > MAX_CLUSTERS:
         problems.append(
             ("clusters", f"{clusters} clusters: the address plan has room for {MAX_CLUSTERS}")

@@ -64,6 +64,7 @@ class ClusterController(Node):
         houses: Sequence[int],
         relay_of: Mapping[int, int],
         algorithm: str,
+        numbers: Mapping[int, int] | None = None,
         limit_w: float,
         supply: Callable[[float], float] | None = None,
         on_limit: Callable[[int, float, float], None] | None = None,
@@ -76,6 +77,10 @@ class ClusterController(Node):
         safe_limit_w: float = math.inf,
     ) -> None:
         super().__init__(name, address, position, rng)
+        # A house's number in the DR messages and its address (``devices.addresses``): its
+        # index, or with addresses per PAN its place in the cluster.
+        self._number = None if numbers is None else dict(numbers)
+        self._house_of = None if numbers is None else {k: h for h, k in numbers.items()}
         self.cluster = cluster
         self.radio = radio
         self.superframe = superframe
@@ -91,7 +96,9 @@ class ClusterController(Node):
         self.command_slot = {
             s.child: k for k, s in enumerate(schedule) if s == ("down", s.child, 1)
         }
-        self.command_dst = {h: relay_of.get(h, house_address(h)) for h in self.houses}
+        self.command_dst = {
+            h: relay_of.get(h, house_address(self.number(h))) for h in self.houses
+        }
         self.decision_slot = next(k for k, s in enumerate(schedule) if s.direction == "down")
         self.downlink = downlink
         self.unheard = unheard
@@ -105,6 +112,10 @@ class ClusterController(Node):
         self._boot(0.0)
         radio.on_frame = self.on_frame
         radio.listen_always()
+
+    def number(self, house: int) -> int:
+        """The house's number in the DR messages."""
+        return house if self._number is None else self._number[house]
 
     def _boot(self, now: float) -> None:
         """Everything the controller knows, as it is when it starts."""
@@ -229,7 +240,7 @@ class ClusterController(Node):
         self.seq = (self.seq + 1) & 0xFF
         self.commands += 1
         self.last_command[house] = self.superframe.cycle_at(self.radio.medium.loop.time())
-        payload = Command(house, self.seq, mask).encode()
+        payload = Command(self.number(house), self.seq, mask).encode()
         self.radio.data_request(self.command_dst[house], payload, "command")
 
     # -- the receive interrupt -------------------------------------------------------------
@@ -239,9 +250,11 @@ class ClusterController(Node):
             message = decode_payload(frame.payload)
         except DecodeError:
             return
-        if not isinstance(message, MeterReport) or message.house not in self.states:
+        if not isinstance(message, MeterReport):
             return
-        house = message.house
+        house = message.house if self._house_of is None else self._house_of.get(message.house)
+        if house not in self.states:
+            return
         self.reports += 1
         self.heard.add(house)
         self.heard_this_period.add(house)

@@ -66,8 +66,12 @@ class HomeGateway(Node):
         semantics: str = "hold",
         timeout_s: float = math.inf,
         fallback: str = "keep",
+        number: int | None = None,
     ) -> None:
+        """``number``: the house's number in the DR messages (its place in its PAN, with
+        addresses per PAN: ``devices.addresses``); by default the house's index."""
         super().__init__(name, address, position, rng)
+        self.number = house.index if number is None else number
         self.house = house
         self.radio = radio
         self.slots = slots
@@ -88,14 +92,14 @@ class HomeGateway(Node):
         loads = tuple(
             LoadState(round(load.power_w), load.demanded, load.held) for load in house.curtailable
         )
-        return MeterReport(house.index, self.seq, round(house.consumed_w), loads)
+        return MeterReport(self.number, self.seq, round(house.consumed_w), loads)
 
     def report_payload(self) -> bytes:
         """``report().encode()``, from the house's bit masks and cached load words (the hot
         path: one report per house per period)."""
         house = self.house
         _, held, words = reported_loads(self._powers, house.demanded_bits, house.held_bits)
-        return meter_report_octets(house.index, self.seq, round(house.consumed_w), held, words)
+        return meter_report_octets(self.number, self.seq, round(house.consumed_w), held, words)
 
     async def run(self) -> None:
         slots = self.slots
@@ -119,7 +123,7 @@ class HomeGateway(Node):
             message = decode_payload(frame.payload)
         except DecodeError:
             return  # a payload we cannot read is ignored, as firmware would
-        if isinstance(message, Command) and message.house == self.house.index:
+        if isinstance(message, Command) and message.house == self.number:
             self.apply(message.hold_mask)
             self.last_command_s = event.tx.end
             self.commands += 1

@@ -114,7 +114,7 @@ class Radio:
 
     # A run has one per house (a million in the largest): no per-instance dict.
     __slots__ = (
-        "medium", "address", "position", "channel", "pan", "on_frame", "on_ack", "security",
+        "medium", "address", "key", "position", "channel", "pan", "on_frame", "on_ack", "security",
         "sniff", "tx_gain", "dsn", "rx_start", "rx_end", "rx_window", "tx_start", "tx_end",
         "mean_mw_from", "fading", "errors",
     )  # fmt: skip
@@ -133,6 +133,7 @@ class Radio:
     ) -> None:
         self.medium = medium
         self.address = address
+        self.key = medium.key(channel, address)  # who it is on the medium (its links too)
         self.position = position
         self.channel = channel
         self.pan = pan
@@ -158,7 +159,7 @@ class Radio:
         self.errors: ErrorChannel = medium.phy.error_channel(
             rng, bandwidth_hz=medium.bandwidth_hz, block=block
         )
-        medium.radios[address] = self
+        medium.radios[self.key] = self
 
     def listen_always(self) -> None:
         """Keep the receiver on (mains-powered controllers and relays)."""
@@ -224,12 +225,14 @@ class Medium:
         tx_power_dbm: float,
         link_rng: Callable[[str], np.random.Generator],
         overhear: bool = True,
+        pan_scoped: bool = False,
     ) -> None:
         """``overhear``: every listening radio tries to receive every frame on its channel (and
         the frame log has every attempt); False: only the radio a frame is addressed to does
         (all of them for a broadcast), since overheard frames fail the address filter and
         change nothing a device does (the building's mesh: the cost stays per frame, not per
-        frame and neighbour)."""
+        frame and neighbour). ``pan_scoped``: short addresses are unique only per channel
+        (a PAN each), so radios are told apart by channel and address (`key`)."""
         self.loop = loop
         self.overhear = overhear
         self.phy = phy
@@ -240,7 +243,8 @@ class Medium:
         self.bit_rate_bps = phy.bit_rate_bps
         self.bandwidth_hz = budget.noise.bandwidth_hz
         self._link_rng = link_rng
-        self.radios: dict[int, Radio] = {}
+        self.pan_scoped = pan_scoped
+        self.radios: dict[int, Radio] = {}  # by key
         # Per channel: receive windows not yet open (a heap by start), and radios whose window
         # is open (a dict, which keeps insertion order: deterministic).
         self._windows: dict[int, list] = _ListDict()
@@ -255,6 +259,15 @@ class Medium:
         self.frames_sent = 0
         self.frames_lost = 0
 
+    def key(self, channel: int, address: int) -> int:
+        """Who a radio is on this medium: its address, or with PAN-scoped addresses its
+        channel and address (attackers' ids above the 16-bit plan included)."""
+        return channel << 17 | address if self.pan_scoped else address
+
+    def radio_at(self, channel: int, address: int) -> Radio | None:
+        """The radio of ``address`` on ``channel`` (None: there is none)."""
+        return self.radios.get(channel << 17 | address if self.pan_scoped else address)
+
     # -- links -----------------------------------------------------------------------------
 
     def mean_rx_mw(self, tx: Radio, rx: Radio) -> float:
@@ -266,7 +279,7 @@ class Medium:
         mw = rx.mean_mw_from.get(tx)
         if mw is not None:
             return mw
-        a, b = (tx.address, rx.address) if tx.address < rx.address else (rx.address, tx.address)
+        a, b = (tx.key, rx.key) if tx.key < rx.key else (rx.key, tx.key)
         mw = self._links.get((a, b))
         if mw is None:
             budget = self.budget
@@ -362,7 +375,7 @@ class Medium:
 
     def _deliver(self, tx: Transmission) -> None:
         if not self.overhear and tx.dst != BROADCAST:
-            rx = self.radios.get(tx.dst)
+            rx = self.radio_at(tx.channel, tx.dst)
             if (
                 rx is not None
                 and rx.channel == tx.channel
@@ -391,7 +404,8 @@ class Medium:
             del listeners[rx]
         if not delivered_to_dst and tx.dst != BROADCAST:
             self.frames_lost += 1
-            self._notify(FrameEvent(tx, self.radios.get(tx.dst), "rx-off", -math.inf, _NAN, None))
+            receiver = self.radio_at(tx.channel, tx.dst)
+            self._notify(FrameEvent(tx, receiver, "rx-off", -math.inf, _NAN, None))
 
     def _receive(self, tx: Transmission, rx: Radio) -> None:
         if rx.tx_start < tx.end and rx.tx_end > tx.start:

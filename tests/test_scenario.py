@@ -593,10 +593,10 @@ def test_missing_field_points_at_the_list_item(tmp_path):
             "a 36-octet PSDU: MAC header, a meter report of 8 curtailable loads, FCS) takes 1008 symbols, more than a slot of 960",
         ),
         (
-            "houses:\n  count: 60000\n",
+            "houses:\n  count: 600000\n",
             2,
             "houses.count",
-            "60000 houses: the address plan has room for 57343",
+            "600000 houses, 66667 in a cluster: the address plan has room for 57343",
         ),
         (
             "houses:\n  count: 3000\ntopology:\n  clusters: 2500\n",

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from devices.addresses import controller_address, house_address, relay_address
+from devices.addresses import controller_address, house_address, pan_scoped, relay_address
 from devices.algorithms import Slot, tdma_schedule
 from devices.cluster_controller import ClusterController
 from devices.home_gateway import GatewaySlots, HomeGateway
@@ -94,9 +94,12 @@ def build_cluster(
             )
     house_radios: dict[int, Radio] = {}
     relay_of: dict[int, int] = {}
+    # A house's number in its addresses and messages: its index, or its place in its PAN.
+    numbers = {h: k for k, h in enumerate(cluster.houses)} if pan_scoped(houses_cfg.count) else None
     for h in cluster.houses:
-        a = house_address(h)
-        house_radios[h] = Radio(medium, a, tuple(positions[h]), c, streams.parked(f"radio/{a}"))
+        a = house_address(h if numbers is None else numbers[h])
+        r = Radio(medium, a, tuple(positions[h]), c, streams.parked(f"radio/{medium.key(c, a)}"))
+        house_radios[h] = r
         if relay_radios:
             relay = choose_relay(
                 medium, radio, house_radios[h], relay_radios, topology.relay.direct_snr_db
@@ -115,6 +118,7 @@ def build_cluster(
         schedule=schedule,
         houses=cluster.houses,
         relay_of=relay_of,
+        numbers=numbers,
         algorithm=topology.algorithm,
         limit_w=limit_w,
         supply=(supply or scenario.limit_total_w) if alone else None,
@@ -151,7 +155,7 @@ def build_cluster(
     gateways = [
         HomeGateway(
             f"house/{h}",
-            house_address(h),
+            house_radios[h].address,
             tuple(positions[h]),
             None,
             house=houses[h],
@@ -160,6 +164,7 @@ def build_cluster(
             semantics=houses_cfg.command_semantics,
             timeout_s=houses_cfg.command_timeout_periods * superframe.period_s,
             fallback=houses_cfg.fallback,
+            number=None if numbers is None else numbers[h],
         )
         for h in cluster.houses
     ]

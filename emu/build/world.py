@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from devices.addresses import pan_scoped
 from devices.appliance import ApplianceSpec, Priority
 from devices.area_controller import AreaController
 from devices.cluster_controller import ClusterController
@@ -134,6 +135,7 @@ def build_medium(
         budget=budget,
         tx_power_dbm=10.0 * math.log10(radio.tx_power_mw),
         link_rng=streams.generator,
+        pan_scoped=pan_scoped(scenario.houses.count),
     )
 
 

@@ -58,6 +58,12 @@ def validate(scenario: str) -> None:
     help="Serve a live dashboard while the run goes (docs/dashboard.md); a paced run "
     "(--speed) also takes operator actions with the token printed at start.",
 )
+@click.option(
+    "--scheduler",
+    help="Run the shards on a dask.distributed cluster: local:N (a LocalCluster of N worker "
+    "processes) or a scheduler's address (tcp://host:8786; docs/scale.md). One shard per "
+    "dask worker unless --workers says how many. The results are the same bytes.",
+)
 @serve_options
 def run(
     scenario: str,
@@ -71,6 +77,7 @@ def run(
     dashboard: bool,
     host: str,
     port: int,
+    scheduler: str | None = None,
 ) -> None:
     """Run a scenario and write its results directory.
 
@@ -78,10 +85,13 @@ def run(
     --trace, trace.pcap. Ctrl-C stops the run and keeps what was written.
     """
     from emu.run import default_workers, run_scenario
+    from emu.run.dask_shard import SchedulerError
     from emu.run.stopping import StopNow, exit_status, signal_name
 
     if speed is not None and speed <= 0:
         fail(f"--speed: must be > 0, got {speed}")
+    if scheduler is not None and (speed is not None or dashboard):
+        fail("--scheduler: a run on dask is neither paced (--speed) nor watched (--dashboard)")
     loaded = load_scenario_or_fail(
         scenario, **{"seed": seed, "duration_s": duration, "output.trace": trace}
     )
@@ -94,10 +104,13 @@ def run(
                 out_dir,
                 speed=speed,
                 progress=progress,
-                workers=workers or default_workers(loaded),
+                workers=workers or (0 if scheduler else default_workers(loaded)),
                 stop_grace_s=stop_grace,
                 watch=live,
+                scheduler=scheduler,
             )
+    except SchedulerError as error:
+        fail(f"--scheduler: {error}")
     except StopNow as stop:
         click.echo(
             f"emu run: {stop}; stopped by {signal_name(stop.signum)}. What was on disk is in "

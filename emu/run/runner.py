@@ -72,6 +72,7 @@ def run_scenario(
     stop_requested: Callable[[], int | None] | None = None,
     stop_grace_s: float = GRACE_S,
     watch: Watch | None = None,
+    scheduler: str | None = None,
 ) -> RunOutcome:
     """Run ``scenario`` and write its results directory.
 
@@ -90,11 +91,19 @@ def run_scenario(
 
     ``watch``: a live view (``emu.run.watch``) handed snapshots and events as the run goes,
     and, in a paced run, the operator's actions. The results are the same bytes with or
-    without it (but for the actions, recorded in ``events.jsonl``)."""
-    if workers < 1:
+    without it (but for the actions, recorded in ``events.jsonl``).
+
+    ``scheduler``: run every shard on a dask.distributed cluster instead (``local:N``, a
+    LocalCluster of N processes, or a scheduler's address; ``emu.run.dask_shard``), as many
+    shards as ``workers`` (0: one per dask worker). The same bytes; neither paced nor
+    watched."""
+    if workers < (0 if scheduler is not None else 1):
         raise ValueError(f"workers must be >= 1, not {workers}")
+    if scheduler is not None and (speed is not None or watch is not None):
+        raise ValueError("a run on a dask scheduler is neither paced nor watched")
     with rare_gc():
         run = _Run(scenario, Path(out_dir), speed, progress, workers, stop_requested, watch)
+        run.scheduler = scheduler
         run.stop.grace_s = stop_grace_s
         return run.run()
 
@@ -149,6 +158,7 @@ class _Run:
         self.speed = speed
         self.progress = progress
         self.results = ResultsDir(out_dir)
+        self.workers = workers
         self.wall_start = time.perf_counter()
         positions, self.clusters = plan_clusters(scenario, RandomStreams(scenario.seed))
         self.supply = SupplyPlan(scenario)
@@ -158,16 +168,21 @@ class _Run:
             else None
         )
         self.operator_events: list[Event] = []
-        self.groups = split_clusters(self.clusters, 1 if speed is not None else workers)
-        self.shard_dirs = [out_dir / ".shards" / str(k) for k in range(len(self.groups))]
-        self.shard_of = {c: k for k, g in enumerate(self.groups) for c in g}
-        self.inbox: list[list[Message]] = [[] for _ in self.groups]
-        self.remotes: list[RemoteShard] = []
-        self.local: LocalShard | None = None
+        self._split(1 if speed is not None else max(workers, 1))
+        self.remotes: list[Any] = []  # RemoteShard, or DaskShard (emu.run.dask_shard)
+        self.local: LocalShard | None = None  # None: every shard is on dask
+        self.scheduler: str | None = None
+        self.dask: Any = None
         self.upper: UpperLayers | None = None
         self.reached = 0.0  # every shard has run up to here
         self.failed: set[int] = set()  # shards whose worker died or failed
         self.stop = StopRequest(self._on_stop)
+
+    def _split(self, shards: int) -> None:
+        self.groups = split_clusters(self.clusters, shards)
+        self.shard_dirs = [self.out_dir / ".shards" / str(k) for k in range(len(self.groups))]
+        self.shard_of = {c: k for k, g in enumerate(self.groups) for c in g}
+        self.inbox: list[list[Message]] = [[] for _ in self.groups]
 
     def _post(self, arrival: float, cluster: int, message: bytes) -> None:
         self.inbox[self.shard_of[cluster]].append((arrival, cluster, message))
@@ -197,6 +212,8 @@ class _Run:
                     remote.close(wait_s=0.0 if aborted else 10.0)
                 if self.upper is not None and not aborted:
                     self.upper.close()
+                if self.dask is not None:
+                    self.dask.close()
             if failure is not None:
                 return self._failed(failure)
             return self._collated(reports)
@@ -204,6 +221,9 @@ class _Run:
     def _start(self) -> None:
         scenario, groups, dirs = self.scenario, self.groups, self.shard_dirs
         watched = self.watcher is not None
+        if self.scheduler is not None:
+            self._start_on_dask()
+            return
         # Fork the workers first (nothing is built yet), then build this process's shard.
         for k in range(1, len(groups)):
             inherited = [r.conn for r in self.remotes]
@@ -232,6 +252,24 @@ class _Run:
             if self.speed is not None:
                 self._tick(self.watcher.tick_interval_s())
 
+    def _start_on_dask(self) -> None:
+        """Every shard on a dask worker (built there, in parallel), the upper layers here."""
+        from emu.run.dask_shard import DaskShards
+
+        scenario = self.scenario
+        self.dask = DaskShards(self.scheduler)
+        if self.workers == 0:  # one shard per dask worker
+            self._split(len(self.dask.workers))
+        for k, group in enumerate(self.groups):
+            self.remotes.append(self.dask.shard(k, scenario, group, self.shard_dirs[k]))
+        for remote in self.remotes:
+            remote.result()  # built
+        if len(self.clusters) > 1:
+            trace = self.results.path / BACKBONE_TRACE if scenario.output.trace else None
+            self.upper = UpperLayers(
+                scenario, self.clusters, self._post, self.supply.total_w, trace=trace
+            )
+
     def _tick(self, step_s: float) -> None:
         """A paced run's snapshots, on its loop: the operator's actions, then the state."""
         local, watcher = self.local, self.watcher
@@ -247,7 +285,6 @@ class _Run:
 
     def _windows(self) -> None:
         local, remotes, upper, watcher = self.local, self.remotes, self.upper, self.watcher
-        assert local is not None
         for until, last in _with_last(windows(self.scenario, upper)):
             if self.stop_requested is not None and not self.stop.requested:
                 self.stop.signum = self.stop_requested()
@@ -257,9 +294,12 @@ class _Run:
             view = watcher is not None and self.speed is None and watcher.wants_view(last)
             sends = [sorted(box) for box in self.inbox]
             self.inbox[:] = [[] for _ in self.groups]
-            for remote, box in zip(remotes, sends[1:], strict=True):
+            away = sends[1:] if local is not None else sends  # (on dask: every shard)
+            for remote, box in zip(remotes, away, strict=True):
                 remote.start_advance(until, box, view)
-            sent, frames, shown = local.advance(until, sends[0], view)
+            sent, frames, shown = (
+                local.advance(until, sends[0], view) if local is not None else ([], 0, None)
+            )
             views = [shown]
             failure = None
             for remote in remotes:  # every answer, even after a failure: the pipes stay in step
@@ -275,7 +315,7 @@ class _Run:
             if failure is not None:
                 failure.emulated_s = self.reached
                 raise failure
-            paced_stop = self.stop.requested and not remotes
+            paced_stop = self.stop.requested and not remotes and local is not None
             self.reached = local.loop.time() if paced_stop else until
             if upper is not None:
                 upper.advance(self.reached, sent)
@@ -283,17 +323,16 @@ class _Run:
                 watcher.snapshot(self.reached, views)
             if self.progress is not None:
                 self.progress(self.reached, frames)
-        if watcher is not None and self.speed is not None:
+        if watcher is not None and self.speed is not None and local is not None:
             watcher.snapshot(self.reached, [local.view()])  # where the paced run ended
 
     def _finish(self) -> list[ShardReport]:
         """Every living shard finished (tables closed) at the time it reached."""
         local = self.local
-        assert local is not None
         alive = [r for r in self.remotes if r.index not in self.failed]
         for remote in alive:
             remote.start_finish(None)
-        reports = [local.finish(local.loop.time())]
+        reports = [local.finish(local.loop.time())] if local is not None else []
         for remote in alive:
             with contextlib.suppress(ShardError):  # it died too; what it flushed is on disk
                 reports.append(remote.result())

@@ -27,7 +27,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError, PydanticUndefined
 
-from devices.addresses import plan_problems
+from devices.addresses import MAX_HOUSES, pan_scoped, plan_problems
 from devices.algorithms import controller_tree, layers
 from devices.messages import MAX_LOADS, largest_payload_octets
 from emu.scenario.attackers import Attacker, attacker_problems
@@ -649,8 +649,22 @@ class Scenario(_Model):
             "relays": ("topology", "relay", "count"),
             "layers": ("topology", "degree"),
         }
-        for what, message in plan_problems(self.houses.count, topology.clusters, relays, upper):
+        problems = plan_problems(
+            self.houses.count, topology.clusters, relays, upper, self.cluster_size
+        )
+        for what, message in problems:
             raise _error(message, *blame[what])
+        if pan_scoped(self.houses.count):
+            for name in ("attackers", "security"):
+                if name == "attackers" and not self.attackers:
+                    continue
+                if name == "security" and self.security.level == "none":
+                    continue
+                raise _error(
+                    f"not supported with more than {MAX_HOUSES} houses (houses numbered per "
+                    "PAN share short and extended addresses across clusters)",
+                    *((name,) if name == "attackers" else ("security", "level")),
+                )
         return self
 
     @property
