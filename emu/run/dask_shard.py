@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import logging
 import os
 import shutil
 import tempfile
@@ -116,7 +117,11 @@ class DaskShards:
         if scheduler.startswith("local:"):
             n = _positive(scheduler.removeprefix("local:"), scheduler)
             self.cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,  # a lost worker is the run's to report
             )
             self.client = Client(self.cluster)
         else:
@@ -204,9 +209,10 @@ class DaskShard:
         return sent, frames, None
 
     def _failure(self, error: BaseException) -> str:
-        if "lost" in str(error).lower():
+        # The worker gone: dask says so ("Worker holding Actor was lost"), or cannot reach it.
+        if isinstance(error, OSError) or "lost" in str(error).lower():
             return f"the dask worker {self.worker} holding it was lost ({error})"
-        return f"the dask worker {self.worker} failed: {type(error).__name__}: {error}"
+        return f"it failed on the dask worker {self.worker}: {type(error).__name__}: {error}"
 
     def close(self, wait_s: float = 10.0) -> None:
         """Let the actor go (the worker drops it)."""

@@ -1,0 +1,207 @@
+"""Runs at scale: houses numbered per PAN when the global plan is full, shards on dask, the
+memory-light random streams (the same draws as a Generator's)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from devices.addresses import HOUSE_BASE, MAX_HOUSES, pan_scoped
+from emu.kernel.streams import RandomStreams
+from emu.run.dask_shard import write_chunks
+from emu.run.shard import LocalShard
+from emu.scenario import load_scenario, scenario_from_dict
+from radio.error_model import _UniformBlock
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# --- parked streams ---------------------------------------------------------------------------
+
+
+def test_a_parked_stream_draws_what_its_generator_draws_whatever_draws_between():
+    streams = RandomStreams(11)
+    names = [f"house/{k}/users" for k in range(5)]
+    own = [streams.generator(n) for n in names]
+    parked = [streams.parked(n) for n in names]
+    rng = np.random.default_rng(0)
+    for _ in range(200):  # interleaved at random: every switch of stream saves and restores
+        k = int(rng.integers(len(names)))
+        method = ("random", "standard_exponential", "integers", "normal", "choice")[
+            int(rng.integers(5))
+        ]
+        args = {"integers": (256,), "choice": (1000, 3, False), "normal": (0.0, 1.0, 4)}.get(
+            method, (int(rng.integers(1, 40)),)
+        )
+        a, b = getattr(own[k], method)(*args), getattr(parked[k], method)(*args)
+        assert np.array_equal(a, b), (k, method)
+
+
+def test_a_set_aside_block_gives_the_values_of_the_block_drawn_and_kept():
+    """The error channel's uniforms for frames of many errors: the same values, take by take,
+    with the block set aside in the stream (a parked stream, a Generator) as with the block
+    drawn and kept (as before), and the stream left where drawing would have left it."""
+    takes = (10, 30, 24, 5, 64, 70, 3, 40, 40)  # refills, and a take larger than a block
+    for make in (RandomStreams(5).parked, RandomStreams(5).generator):
+        rng, ref = make("radio/9"), RandomStreams(5).generator("radio/9")
+        block = _UniformBlock(rng, 64)
+        kept, at = np.empty(0), 0
+        for n in takes:
+            if at + n > len(kept):
+                if n > 64:
+                    assert np.array_equal(block.take(n), ref.random(n))
+                    continue
+                kept, at = ref.random(64), 0
+            assert np.array_equal(block.take(n), kept[at : at + n])
+            at += n
+        assert np.array_equal(rng.random(5), ref.random(5))
+
+
+# --- shipping a shard's output ------------------------------------------------------------------
+
+
+def test_shipped_chunks_rebuild_the_shards_files(tmp_path):
+    pcap = bytes(range(256)) * 3
+    chunks_1 = [("power/part-00000.parquet", 0, b"P" * 10), ("trace.pcap", 0, pcap[:300])]
+    chunks_2 = [("trace.pcap", 300, pcap[300:]), ("power/part-00001.parquet", 0, b"Q" * 5)]
+    write_chunks(tmp_path, chunks_1)
+    write_chunks(tmp_path, chunks_2)
+    assert (tmp_path / "trace.pcap").read_bytes() == pcap
+    assert (tmp_path / "power/part-00000.parquet").read_bytes() == b"P" * 10
+    assert (tmp_path / "power/part-00001.parquet").read_bytes() == b"Q" * 5
+    assert not list(tmp_path.rglob("*.part"))
+
+
+# --- houses numbered per PAN --------------------------------------------------------------------
+
+
+def test_the_big_scenarios_number_houses_per_pan_and_the_others_do_not():
+    big = load_scenario(ROOT / "scenarios/100k_houses.yaml")
+    assert pan_scoped(big.houses.count) and big.layers == 4 and big.cluster_size <= 556
+    huge = load_scenario(ROOT / "scenarios/1m_houses.yaml")
+    assert pan_scoped(huge.houses.count) and huge.layers == 3
+    for name in ("5000_houses", "three_layers", "centralized_5000", "relay_5000"):
+        s = load_scenario(ROOT / f"scenarios/{name}.yaml")
+        assert not pan_scoped(s.houses.count)
+
+
+@pytest.mark.slow
+def test_clusters_numbered_per_pan_share_addresses_and_are_controlled(tmp_path):
+    """Two clusters of a network too large for one plan: their houses have the same short
+    addresses (1, 2, ...) on their own channels, every house is heard, and commands reach the
+    houses they name (a house's number is its place in its cluster)."""
+    s = scenario_from_dict({"houses": {"count": MAX_HOUSES + 1000}, "topology": {"clusters": 104}})
+    shard = LocalShard(s, [0, 1], tmp_path / "shard")
+    shard.advance(3 * 25.0, [])
+    world = shard.world
+    by_cluster: dict[int, list] = {0: [], 1: []}
+    for g in world.gateways:
+        by_cluster[g.radio.channel].append(g)
+    for c, gateways in by_cluster.items():
+        controller = shard.controller[c]
+        addresses = sorted(g.radio.address for g in gateways)
+        assert addresses == list(range(HOUSE_BASE, HOUSE_BASE + len(gateways)))
+        assert controller.heard == set(controller.houses)  # every house reported
+        assert sum(g.commands for g in gateways) > 0  # and commands reached houses
+        for g in gateways:  # each obeys only its own: what it holds is what was sent to it
+            assert g.number == controller.houses.index(g.house.index)
+    shard.finish()
+
+
+# --- shards on dask -----------------------------------------------------------------------------
+
+THREE_LAYERS = {
+    "duration_s": 60.0,
+    "houses": {"count": 1200},
+    "topology": {"kind": "distributed", "clusters": 16, "degree": 4},
+    "output": {"trace": True, "flush_s": 20.0},
+}
+
+
+def _files(d: Path) -> dict[str, bytes]:
+    return {
+        p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.mark.slow
+def test_a_three_layer_run_on_dask_gives_the_local_pools_bytes(tmp_path):
+    pytest.importorskip("dask.distributed")
+    from emu.run import run_scenario
+
+    s = scenario_from_dict(THREE_LAYERS)
+    assert s.layers == 3
+    pool = run_scenario(s, tmp_path / "pool", workers=3)
+    dask = run_scenario(s, tmp_path / "dask", workers=0, scheduler="local:2")
+    a, b = _files(pool.results), _files(dask.results)
+    assert sorted(a) == sorted(b) and "trace.pcap" in a and "backbone.pcap" in a
+    for name in a:
+        if name == "summary.json":
+            x, y = json.loads(a[name]), json.loads(b[name])
+            x.pop("wall_s"), y.pop("wall_s")
+            assert x == y
+        else:
+            assert a[name] == b[name], name
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                continue
+            if ppid == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+@pytest.mark.slow
+def test_a_killed_dask_worker_is_a_clear_error_naming_shard_and_window(tmp_path):
+    pytest.importorskip("dask.distributed")
+    path = tmp_path / "long.yaml"
+    path.write_text(
+        "duration_s: 3600\nhouses:\n  count: 2000\ntopology:\n  clusters: 4\n"
+        "output:\n  flush_s: 20\n"
+    )
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "emu.cli", "run", str(path), "--out", str(out)]
+        + ["--scheduler", "local:2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    while True:  # past a flush of every shard
+        line = proc.stderr.readline()
+        assert line, "the run ended before it got there"
+        if line.startswith("{") and json.loads(line)["emulated_s"] > 50.0:
+            break
+    # LocalCluster: its worker processes are the run's children (spawned), with the
+    # resource tracker of multiprocessing beside them.
+    workers = [
+        p
+        for p in _children(proc.pid)
+        if b"resource_tracker" not in Path(f"/proc/{p}/cmdline").read_bytes()
+    ]
+    assert len(workers) == 2, workers  # one shard each
+    os.kill(workers[0], signal.SIGKILL)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 1, stderr
+    assert "Traceback" not in stderr
+    assert "shard " in stderr and "was lost" in stderr and "in the window to" in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["partial"] is True and summary["emulated_s"] >= 20.0
+    assert "lost" in summary["failure"]["error"]
+    from emu.record.results import read_table
+
+    assert read_table(out / "power").num_rows > 0
