@@ -96,9 +96,7 @@ class ClusterController(Node):
         self.command_slot = {
             s.child: k for k, s in enumerate(schedule) if s == ("down", s.child, 1)
         }
-        self.command_dst = {
-            h: relay_of.get(h, house_address(self.number(h))) for h in self.houses
-        }
+        self.command_dst = {h: relay_of.get(h, house_address(self.number(h))) for h in self.houses}
         self.decision_slot = next(k for k, s in enumerate(schedule) if s.direction == "down")
         self.downlink = downlink
         self.unheard = unheard

@@ -50,10 +50,12 @@ class House:
         self._rng = rng
         self._draws = np.empty(0)
         self._next_draw = 0
+        units = [(spec, unit) for spec in specs for unit in range(spec.units)]
+        # Each unit starts wanted on with its duty (its stationary probability): one uniform
+        # a unit, in order, drawn at once (the same values as one call each).
+        wishes = rng.random(len(units)).tolist() if units else []
         self.loads: list[Load] = [
-            Load(spec, unit, bool(rng.random() < spec.duty))
-            for spec in specs
-            for unit in range(spec.units)
+            Load(spec, unit, u < spec.duty) for (spec, unit), u in zip(units, wishes, strict=True)
         ]
         # Low-priority loads in the predefined shed order (first listed, first off).
         self.curtailable: list[Load] = [load for load in self.loads if load.curtailable]

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from devices.addresses import HOUSE_BASE, MAX_HOUSES, pan_scoped
-from emu.kernel.streams import RandomStreams
+from emu.kernel.streams import RandomStreams, _spawn_key
 from emu.run.dask_shard import write_chunks
 from emu.run.shard import LocalShard
 from emu.scenario import load_scenario, scenario_from_dict
@@ -42,6 +42,17 @@ def test_a_parked_stream_draws_what_its_generator_draws_whatever_draws_between()
         )
         a, b = getattr(own[k], method)(*args), getattr(parked[k], method)(*args)
         assert np.array_equal(a, b), (k, method)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 2**32 + 5, 2**70 + 3])
+def test_streams_seeded_all_at_once_are_numpys_seedsequence_streams(seed):
+    streams = RandomStreams(seed, "lab/")
+    names = [f"radio/{k}" for k in range(50)] + ["house/3/users", ""]
+    for name, parked in zip(names, streams.parked_many(names), strict=True):
+        own = np.random.PCG64(
+            np.random.SeedSequence(entropy=seed, spawn_key=_spawn_key("lab/" + name))
+        )
+        assert parked.random(3).tolist() == np.random.Generator(own).random(3).tolist()
 
 
 def test_a_set_aside_block_gives_the_values_of_the_block_drawn_and_kept():

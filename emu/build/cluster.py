@@ -96,10 +96,10 @@ def build_cluster(
     relay_of: dict[int, int] = {}
     # A house's number in its addresses and messages: its index, or its place in its PAN.
     numbers = {h: k for k, h in enumerate(cluster.houses)} if pan_scoped(houses_cfg.count) else None
-    for h in cluster.houses:
-        a = house_address(h if numbers is None else numbers[h])
-        r = Radio(medium, a, tuple(positions[h]), c, streams.parked(f"radio/{medium.key(c, a)}"))
-        house_radios[h] = r
+    addresses = [house_address(h if numbers is None else numbers[h]) for h in cluster.houses]
+    rngs = streams.parked_many([f"radio/{medium.key(c, a)}" for a in addresses])
+    for h, a, rng in zip(cluster.houses, addresses, rngs, strict=True):
+        house_radios[h] = Radio(medium, a, tuple(positions[h]), c, rng)
         if relay_radios:
             relay = choose_relay(
                 medium, radio, house_radios[h], relay_radios, topology.relay.direct_snr_db

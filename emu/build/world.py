@@ -174,10 +174,9 @@ def build_world(
     built = clusters if only is None else [clusters[c] for c in sorted(set(only))]
 
     specs = appliance_specs(scenario)
-    houses = [
-        House(h, specs, streams.parked(f"house/{h}/users"))
-        for h in sorted(h for cluster in built for h in cluster.houses)
-    ]
+    indices = sorted(h for cluster in built for h in cluster.houses)
+    users = streams.parked_many([f"house/{h}/users" for h in indices])
+    houses = [House(h, specs, rng) for h, rng in zip(indices, users, strict=True)]
     house_of = {house.index: house for house in houses}
     limit_per_house = scenario.limit_total_w(0.0) / count
     recorder = PowerRecorder(

@@ -50,10 +50,74 @@ class RandomStreams:
         state = (inc + initstate) & _MASK_128  # one LCG step from 0, plus the seed
         return ParkedStream((state * _PCG_MULTIPLIER + inc) & _MASK_128, inc)
 
+    def parked_many(self, names: list[str]) -> list[ParkedStream]:
+        """``[parked(n) for n in names]``, the same streams, seeded all at once: numpy's
+        SeedSequence hash (``generate_state``) done on arrays, one row per name, instead of a
+        SeedSequence each (about 11 us each: a million houses have two). Tested against it."""
+        if not names:
+            return []
+        keys = np.array([_spawn_key(self.prefix + n) for n in names], dtype=np.uint32)
+        words = _seed_words(keys, self.seed)
+        streams = []
+        for a, b, c, d in words.tolist():
+            inc = ((c << 64 | d) << 1 | 1) & _MASK_128
+            state = (inc + (a << 64 | b)) & _MASK_128
+            streams.append(ParkedStream((state * _PCG_MULTIPLIER + inc) & _MASK_128, inc))
+        return streams
+
     def child(self, prefix: str) -> RandomStreams:
         """The streams of a part of an experiment: every name below is prefixed by
         ``prefix/``, so two parts built alike (the same addresses, say) draw apart."""
         return RandomStreams(self.seed, f"{self.prefix}{prefix}/")
+
+
+# numpy's SeedSequence (numpy/random/bit_generator.pyx): its hash constants.
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = 0x43B0D7E5, 0x931E8875, 0x8B51F9DD, 0x58F38DED
+_MIX_MULT_L, _MIX_MULT_R, _POOL_SIZE, _M32 = 0xCA01F9DD, 0x4973F715, 4, 0xFFFFFFFF
+
+
+def _seed_words(keys: np.ndarray, seed: int) -> np.ndarray:
+    """``SeedSequence(entropy=seed, spawn_key=key).generate_state(4, np.uint64)`` for every
+    row of ``keys`` (uint32, one spawn key a row): the same hash, each step on a column."""
+    n = len(keys)
+    run = []  # the seed as 32-bit words, least significant first (0 is one word)
+    while True:
+        run.append(seed & _M32)
+        seed >>= 32
+        if not seed:
+            break
+    run += [0] * (_POOL_SIZE - len(run))  # padded to the pool when there is a spawn key
+    entropy = [np.full(n, w, dtype=np.uint32) for w in run] + [keys[:, i] for i in range(4)]
+    constant = _INIT_A
+
+    def hashmix(value: np.ndarray) -> np.ndarray:
+        nonlocal constant
+        value = value ^ np.uint32(constant)
+        constant = constant * _MULT_A & _M32
+        value = value * np.uint32(constant)
+        return value ^ (value >> np.uint32(16))
+
+    def mix(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        result = np.uint32(_MIX_MULT_L) * x - np.uint32(_MIX_MULT_R) * y
+        return result ^ (result >> np.uint32(16))
+
+    pool = [hashmix(entropy[i]) for i in range(_POOL_SIZE)]
+    for src in range(_POOL_SIZE):
+        for dst in range(_POOL_SIZE):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(_POOL_SIZE, len(entropy)):
+        for dst in range(_POOL_SIZE):
+            pool[dst] = mix(pool[dst], hashmix(entropy[src]))
+    constant = _INIT_B
+    state = []
+    for i in range(8):  # 4 uint64 words, as uint32 pairs
+        value = pool[i % _POOL_SIZE] ^ np.uint32(constant)
+        constant = constant * _MULT_B & _M32
+        value = value * np.uint32(constant)
+        state.append(value ^ (value >> np.uint32(16)))
+    low, high = np.stack(state[0::2], axis=1), np.stack(state[1::2], axis=1)
+    return low.astype(object) | high.astype(object) << 32
 
 
 class ParkedStream:
