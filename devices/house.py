@@ -16,7 +16,9 @@ import numpy as np
 
 from devices.appliance import ApplianceSpec, Load
 
-_BLOCK = 32  # exponential draws are made in blocks: one numpy call per 32 switchings
+# Exponential draws are made in blocks: one numpy call per 8 switchings. (The house's stream
+# draws nothing else after its first wishes, so the block size changes no value.)
+_BLOCK = 8
 
 
 class PowerListener(Protocol):

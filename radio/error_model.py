@@ -171,7 +171,7 @@ class BitErrorChannel:
     ) -> None:
         self._rng = rng
         self._ebn0_per_sinr = float(ebn0_from_sinr(1.0, bandwidth_hz, bit_rate_bps))
-        self._uniform = BlockSampler(_uniforms, rng, block)
+        self._uniform = _uniform_sampler(rng, block)
         self._uniforms = _UniformBlock(rng, 16 * block)
 
     def ber(self, sinr: float) -> float:
@@ -255,7 +255,7 @@ class OqpskErrorChannel:
 
     def __init__(self, rng: np.random.Generator, *, block: int = BLOCK) -> None:
         self._rng = rng
-        self._uniform = BlockSampler(_uniforms, rng, block)
+        self._uniform = _uniform_sampler(rng, block)
         self._uniforms = _UniformBlock(rng, 16 * block)
 
     def ber(self, sinr: float) -> float:
@@ -306,6 +306,36 @@ class _UniformBlock:
         if isinstance(block, np.ndarray):
             return block[at : at + n]
         return block.random(n)
+
+
+def _uniform_sampler(rng: Any, block: int) -> BlockSampler | _SetAsideUniforms:
+    """Single uniforms ``block`` at a time: kept in a block (fast per draw: a controller's,
+    which draws one a frame), or, from a stream that can set draws aside (``ahead``: emu's
+    parked streams, for the radios a run has by the hundred thousand, which draw seldom),
+    drawn one by one from a set-aside block, which keeps no values. The same values."""
+    if hasattr(rng, "ahead"):
+        return _SetAsideUniforms(rng, block)
+    return BlockSampler(_uniforms, rng, block)
+
+
+class _SetAsideUniforms:
+    """``BlockSampler(_uniforms, rng, block)``'s floats, from blocks set aside in the stream
+    (`_set_aside`) and drawn as they are wanted."""
+
+    __slots__ = ("_rng", "_block", "_ahead", "_left")
+
+    def __init__(self, rng: Any, block: int) -> None:
+        self._rng, self._block = rng, block
+        self._ahead: Any = None
+        self._left = 0
+
+    def next(self) -> float:
+        if not self._left:
+            self._ahead, self._left = _set_aside(self._rng, self._block), self._block
+        self._left -= 1
+        return float(self._ahead.random())
+
+    __call__ = next
 
 
 def _set_aside(rng: Any, n: int) -> Any:

@@ -12,6 +12,41 @@ from dataclasses import dataclass
 import numpy as np
 
 
+@dataclass
+class ChangeLog:
+    """Every change of some houses, in time order: ``t`` (s) and, per change, the change of
+    demand and of consumption in integer milliwatts (``mw``, int32 pairs), as the ledgers
+    below sum them. 16 bytes a change (a run logs about 62 per house-hour)."""
+
+    t: np.ndarray
+    mw: np.ndarray  # shape (n, 2): d_demand_mw, d_consumed_mw
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _merged(changes: Sequence[np.ndarray | ChangeLog]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The change logs of the shards as one, in time order (stable): times, and demand and
+    consumption changes in mW. A log may also be rows (t, d_demand_w, d_consumed_w)."""
+    ts, demand, consumed = [], [], []
+    for c in changes:
+        if isinstance(c, ChangeLog):
+            ts.append(c.t)
+            mw = np.asarray(c.mw, dtype=np.int64).reshape(-1, 2)
+            demand.append(mw[:, 0])
+            consumed.append(mw[:, 1])
+        else:
+            rows = np.asarray(c, dtype=np.float64).reshape(-1, 3)
+            ts.append(rows[:, 0])
+            demand.append(np.rint(rows[:, 1] * 1000).astype(np.int64))
+            consumed.append(np.rint(rows[:, 2] * 1000).astype(np.int64))
+    t = np.concatenate(ts) if ts else np.empty(0)
+    order = np.argsort(t, kind="stable")
+    if not ts:
+        return t, np.empty(0, np.int64), np.empty(0, np.int64)
+    return t[order], np.concatenate(demand)[order], np.concatenate(consumed)[order]
+
+
 @dataclass(slots=True)
 class PowerLedger:
     """Running totals of one scope (a cluster or the whole system) and their time integrals."""
@@ -56,7 +91,7 @@ class PowerLedger:
 
 def system_ledger(
     initial_w: tuple[float, float],
-    changes: Sequence[np.ndarray],
+    changes: Sequence[np.ndarray | ChangeLog],
     limits: Sequence[tuple[float, float]],
     t_end: float,
     since: float = 0.0,
@@ -70,11 +105,10 @@ def system_ledger(
     at the same instant); the integrals are then taken over the distinct instants, from
     ``since`` (a warm-up left out) to ``t_end``.
     """
-    rows = np.concatenate([np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in changes])
-    rows = rows[np.argsort(rows[:, 0], kind="stable")]
-    t = rows[:, 0]
-    demand = _mw(initial_w[0]) + np.cumsum(np.rint(rows[:, 1] * 1000).astype(np.int64))
-    consumed = _mw(initial_w[1]) + np.cumsum(np.rint(rows[:, 2] * 1000).astype(np.int64))
+    t, d_demand, d_consumed = _merged(changes)
+    demand = _mw(initial_w[0]) + np.cumsum(d_demand)
+    consumed = _mw(initial_w[1]) + np.cumsum(d_consumed)
+    del d_demand, d_consumed
     last = np.ones(len(t), dtype=bool)  # the last change of each instant: the state after it
     last[:-1] = t[1:] != t[:-1]
     t, demand, consumed = t[last], demand[last], consumed[last]
@@ -111,14 +145,12 @@ def _mw(p_w: float) -> int:
 
 def _steps(
     initial_w: tuple[float, float],
-    changes: Sequence[np.ndarray],
+    changes: Sequence[np.ndarray | ChangeLog],
     limits: Sequence[tuple[float, float]],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The consumption's change times and values (mW, summed exactly) and the limit's steps."""
-    rows = np.concatenate([np.asarray(c, dtype=np.float64).reshape(-1, 3) for c in changes])
-    rows = rows[np.argsort(rows[:, 0], kind="stable")]
-    t = rows[:, 0]
-    consumed = _mw(initial_w[1]) + np.cumsum(np.rint(rows[:, 2] * 1000).astype(np.int64))
+    t, _, d_consumed = _merged(changes)
+    consumed = _mw(initial_w[1]) + np.cumsum(d_consumed)
     last = np.ones(len(t), dtype=bool)
     last[:-1] = t[1:] != t[:-1]
     t, consumed = t[last], consumed[last]
@@ -129,7 +161,7 @@ def _steps(
 
 def consumption_steps(
     initial_w: tuple[float, float],
-    changes: Sequence[np.ndarray],
+    changes: Sequence[np.ndarray | ChangeLog],
     limits: Sequence[tuple[float, float]],
     t_end: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -164,7 +196,7 @@ def over_limit_intervals(
 
 def cumulative_at(
     initial_w: tuple[float, float],
-    changes: Sequence[np.ndarray],
+    changes: Sequence[np.ndarray | ChangeLog],
     limits: Sequence[tuple[float, float]],
     times: np.ndarray,
 ) -> np.ndarray:

@@ -6,10 +6,11 @@ import asyncio
 from array import array
 from collections.abc import Callable, Sequence
 
+import numpy as np
 import pyarrow as pa
 
 from devices.house import House
-from emu.record.ledger import PowerLedger
+from emu.record.ledger import ChangeLog, PowerLedger
 from emu.record.results import ResultsDir
 
 POWER_SCHEMA = pa.schema(
@@ -35,7 +36,7 @@ class PowerRecorder:
     """The houses' listener. Cluster ledgers are indexed by cluster; ``total`` is the sum of
     the houses it listens to (the system, unless the run is split into shards).
 
-    It also logs every change as (t, d_demand_w, d_consumed_w) in ``changes``, from which
+    It also logs every change (its time, and its deltas in mW: `changes`), from which
     the system's exact totals are rebuilt when a run's clusters are spread over several
     loops (`emu.record.ledger.system_ledger`)."""
 
@@ -56,8 +57,10 @@ class PowerRecorder:
         # The clusters whose houses it listens to, the only ones it samples.
         self.own = sorted({self.cluster_of[house.index] for house in houses})
         self.sample_total = sample_total
-        # (t, d_demand_w, d_consumed_w) of every change, flat: 24 bytes a change, not 136.
-        self.changes = array("d")
+        # Every change: its time, and its deltas in mW as the ledgers sum them (ChangeLog):
+        # 16 bytes a change, not the 136 of a tuple of floats.
+        self.change_t = array("d")
+        self.change_mw = array("i")
         self._sampled = -1.0
         for house in houses:
             ledger = self.clusters[self.cluster_of[house.index]]
@@ -82,7 +85,9 @@ class PowerRecorder:
     def house_changed(self, house: House, t: float, d_demand_w: float, d_consumed_w: float) -> None:
         self.clusters[self.cluster_of[house.index]].change(t, d_demand_w, d_consumed_w)
         self.total.change(t, d_demand_w, d_consumed_w)
-        self.changes.extend((t, d_demand_w, d_consumed_w))
+        self.change_t.append(t)
+        self.change_mw.append(round(d_demand_w * 1000))  # = np.rint: both round half to even
+        self.change_mw.append(round(d_consumed_w * 1000))
         # Curtailed energy of this house: integrate its previous curtailed power up to t.
         i = house.index
         previous_curtailed = (house.demand_w - d_demand_w) - (house.consumed_w - d_consumed_w)
@@ -90,6 +95,13 @@ class PowerRecorder:
         self._curtail_since[i] = t
         if self.house_rows is not None:
             self.house_rows.append(t, i, house.demand_w, house.consumed_w)
+
+    def changes(self) -> ChangeLog:
+        """Its change log (views of its arrays: read it once it has stopped listening)."""
+        return ChangeLog(
+            np.frombuffer(self.change_t, dtype=np.float64),
+            np.frombuffer(self.change_mw, dtype=np.int32).reshape(-1, 2),
+        )
 
     def set_cluster_limit(self, cluster: int, t: float, limit_w: float) -> None:
         self.clusters[cluster].set_limit(t, limit_w)

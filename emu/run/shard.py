@@ -33,7 +33,7 @@ from emu.build import build_world
 from emu.build.faults import ShardFaults
 from emu.kernel import VirtualTimeLoop, freeze_world, rare_gc
 from emu.kernel.streams import RandomStreams
-from emu.record.ledger import PowerLedger
+from emu.record.ledger import ChangeLog, PowerLedger
 from emu.record.probes import ClusterProbes
 from emu.record.results import ResultsDir
 from emu.run.watch import ShardView, ShardWatch
@@ -58,7 +58,7 @@ class ShardReport:
     ledgers: dict[int, PowerLedger]  # per cluster
     curtailed_j: list[float]  # per house of the run (0 for other shards' houses)
     initial_w: tuple[float, float]  # (demand, consumed) of its houses at t = 0
-    changes: np.ndarray  # every change of its houses: rows (t, d_demand_w, d_consumed_w)
+    changes: ChangeLog  # every change of its houses
     period_s: float  # its longest superframe
     frames_sent: int
     frames_lost: int
@@ -191,7 +191,7 @@ class LocalShard:
             ledgers={c: recorder.clusters[c] for c in recorder.own},
             curtailed_j=recorder.curtailed_j,
             initial_w=recorder.initial,
-            changes=np.frombuffer(recorder.changes, dtype=np.float64).reshape(-1, 3),
+            changes=recorder.changes(),
             period_s=world.period_s,
             frames_sent=world.medium.frames_sent,
             frames_lost=world.medium.frames_lost,
