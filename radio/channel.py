@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from array import array
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any, Protocol
@@ -197,7 +197,7 @@ class BlockSampler:
         if not isinstance(block, int) or block < 1:
             raise ChannelConfigError(f"block must be a positive int, got {block!r}")
         self._draw, self._rng, self._block = draw, rng, block
-        self._it = iter(())
+        self._it: Iterator[float] = iter(())
 
     def next(self) -> float:
         try:
