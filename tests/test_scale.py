@@ -128,6 +128,27 @@ def test_clusters_numbered_per_pan_share_addresses_and_are_controlled(tmp_path):
 
 # --- shards on dask -----------------------------------------------------------------------------
 
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--scheduler", "local:0"], "local:N needs N >= 1"),
+        (["--scheduler", "local:2", "--speed", "10"], "neither paced"),
+        (["--scheduler", "local:2", "--dashboard"], "neither paced"),
+    ],
+)
+def test_a_scheduler_that_cannot_be_had_is_a_one_line_error(tmp_path, args, message):
+    from click.testing import CliRunner
+
+    from emu.cli import main
+
+    path = tmp_path / "s.yaml"
+    path.write_text("houses:\n  count: 12\ntopology:\n  clusters: 2\nduration_s: 20\n")
+    result = CliRunner().invoke(main, ["run", str(path), "--out", str(tmp_path / "o"), *args])
+    assert result.exit_code == 2 and message in result.output
+    assert "Traceback" not in result.output
+
+
 THREE_LAYERS = {
     "duration_s": 60.0,
     "houses": {"count": 1200},
