@@ -9,6 +9,7 @@ totals exact without ever summing over houses.
 from __future__ import annotations
 
 import asyncio
+from array import array
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -70,7 +71,8 @@ class House:
         self.demand_w = sum(load.power_w for load in self.loads if load.demanded)
         self.consumed_w = sum(load.power_w for load in self.loads if load.running)
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._due: list[float] = []  # when each unit next switches (once started)
+        # When each unit next switches (once started): 8 bytes a unit, not a float object.
+        self._due = array("d")
         self._next = 0  # the unit due first
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -80,7 +82,7 @@ class House:
         now = loop.time()
         # One timer per house, for its units' earliest switching, rather than one per unit:
         # the loop's heap is then a fifth as deep (a run has 40k units, 5k houses).
-        self._due = [now + self._holding_time(load) for load in self.loads]
+        self._due = array("d", [now + self._holding_time(load) for load in self.loads])
         self._arm()
 
     def _arm(self) -> None:
