@@ -173,9 +173,11 @@ class DaskShard:
         self.directory = directory
         self.worker = worker
         directory.mkdir(parents=True, exist_ok=True)
-        self._pending: Any = pool.client.submit(
+        # The actor lives as long as this future is held: for the whole run.
+        self._future = pool.client.submit(
             ShardActor, scenario, clusters, index, actor=True, workers=[worker], pure=False
         )
+        self._pending: Any = self._future
         self._actor: Any = None
         self._doing = "building its clusters"
 
@@ -216,5 +218,6 @@ class DaskShard:
 
     def close(self, wait_s: float = 10.0) -> None:
         """Let the actor go (the worker drops it)."""
-        self._actor = None
-        self._pending = None
+        self._actor = self._pending = None
+        with contextlib.suppress(Exception):  # (its worker may be gone)
+            self._future.release()
