@@ -196,3 +196,38 @@ def test_a_radio_that_sends_hears_nothing_and_no_sinr_is_made_up():
     for e in events:
         assert math.isnan(e.sinr_db) and -100 < e.rss_dbm < 0
         assert not e.overheard
+
+
+def test_pan_scoped_radios_share_addresses_on_their_own_channels():
+    """With addresses per PAN, two radios of address 1 on channels 0 and 1 are two radios: a
+    frame to 1 on channel 1 reaches the one on channel 1 only, and a frame to a radio of
+    channel 0 that is not listening is reported lost at that radio, not at its namesake."""
+    phy = PhyConfig(fec="nrnsc")
+    got: list[tuple[int, int]] = []
+    events = []
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        medium, streams = make_medium(loop, phy)
+        medium.pan_scoped = True
+        houses = [Radio(medium, 1, (10.0 * c, 0.0), c, streams.generator(f"h{c}")) for c in (0, 1)]
+        senders = [
+            Radio(medium, 0xF000 + c, (10.0 * c, 5.0), c, streams.generator(f"c{c}"))
+            for c in (0, 1)
+        ]
+        assert len(medium.radios) == 4 and houses[0].key != houses[1].key
+        assert medium.radio_at(1, 1) is houses[1] and medium.radio_at(0, 1) is houses[0]
+        for c, house in enumerate(houses):
+            house.on_frame = lambda frame, event, c=c: got.append((c, frame.seq))
+        houses[1].listen_always()  # houses[0] is deaf
+        medium.observers.append(events.append)
+        senders[1].data_request(1, b"\x01\x02")
+        await asyncio.sleep(0.1)
+        senders[0].data_request(1, b"\x01\x02")
+        await asyncio.sleep(0.1)
+        return houses, senders
+
+    houses, senders = clock.run(main())
+    assert got == [(1, senders[1].dsn)]
+    lost = [e for e in events if e.outcome == "rx-off"]
+    assert len(lost) == 1 and lost[0].receiver is houses[0]
