@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from devices.addresses import area_addresses, controller_address
 from devices.algorithms import controller_tree
@@ -98,22 +99,7 @@ def build_hierarchy(
     houses_below = [len(c.houses) for c in controllers]
     below: Sequence[BottomController | AreaController] = controllers
     upper: list[AreaController] = []
-    links: list[PlcLink] = []
-
-    def link(deliver, name: str, src: int, dst: int, remote=None) -> PlcLink:
-        plc = PlcLink(
-            loop,
-            deliver,
-            rate_bps=backbone.rate_bps,
-            latency_s=backbone.latency_s,
-            loss=backbone.loss,
-            rng=streams.generator(f"plc/{name}"),
-            remote=remote,
-            src=src,
-            dst=dst,
-        )
-        links.append(plc)
-        return plc
+    link, links = _link_maker(loop, streams, backbone, "plc")
 
     # From the layer just above the bottom, up to the top.
     for level in reversed(tree[:-1]):
@@ -183,22 +169,7 @@ def _central(
         supply=supply,
         offset_s=allocation_offset(scenario.topology.algorithm, 1, period_s),
     )
-    links = []
-
-    def link(deliver, name: str, src: int, dst: int, remote=None) -> PlcLink:
-        plc = PlcLink(
-            loop,
-            deliver,
-            rate_bps=lan.rate_bps,
-            latency_s=lan.latency_s,
-            loss=lan.loss,
-            rng=streams.generator(f"lan/{name}"),
-            remote=remote,
-            src=src,
-            dst=dst,
-        )
-        links.append(plc)
-        return plc
+    link, links = _link_maker(loop, streams, lan, "lan")
 
     for lab in labs:
         ends = (central.address, lab_address(lab))
@@ -214,3 +185,28 @@ def _central(
 def lab_address(lab: BottomController) -> int:
     """A lab server's mesh address (its PAN coordinator's), on either side of a shard."""
     return server_address(lab.cluster)
+
+
+def _link_maker(
+    loop: asyncio.AbstractEventLoop, streams: RandomStreams, spec: Any, prefix: str
+) -> tuple[Callable[..., PlcLink], list[PlcLink]]:
+    """A function that makes the links of one network (``spec``: its rate, latency and loss;
+    each link's stream named ``prefix/name``), and the list it appends them to."""
+    links: list[PlcLink] = []
+
+    def link(deliver, name: str, src: int, dst: int, remote=None) -> PlcLink:
+        plc = PlcLink(
+            loop,
+            deliver,
+            rate_bps=spec.rate_bps,
+            latency_s=spec.latency_s,
+            loss=spec.loss,
+            rng=streams.generator(f"{prefix}/{name}"),
+            remote=remote,
+            src=src,
+            dst=dst,
+        )
+        links.append(plc)
+        return plc
+
+    return link, links

@@ -19,20 +19,16 @@ from __future__ import annotations
 
 import datetime as dt
 import re
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Discriminator,
     Field,
-    Tag,
     field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError
 
 from devices.building.addresses import MAX_LABS, MAX_ROOMS_PER_LAB
+from emu.scenario.base import Section, scenario_error, tagged_union
 
 WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 DAYS = Literal["weekdays", "every_day", "saturday", "sunday"]
@@ -42,13 +38,8 @@ MESH_CHANNELS = range(11, 27)  # the 2.4 GHz O-QPSK channels (page 0)
 _CLOCK = re.compile(r"^([01]\d|2[0-3]):[0-5]\d$")
 
 
-def _error(message: str, *at: str | int) -> PydanticCustomError:
-    """A validation error about the field at path ``at`` below the model that raises it."""
-    return PydanticCustomError("scenario", "{message}", {"message": message, "at": at})
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+_error = scenario_error
+_Model = Section
 
 
 Positive = Annotated[float, Field(gt=0)]
@@ -472,24 +463,9 @@ class NoFading(_Model):
     model: Literal["none"] = "none"
 
 
-def _by_model(default: str, *members: type[_Model]) -> Any:
-    """A union of channel parts told apart by `model` (as ``emu.scenario.schema`` does)."""
-
-    def tag(value: Any) -> Any:
-        model = (
-            value.get("model", default)
-            if isinstance(value, dict)
-            else getattr(value, "model", None)
-        )
-        return model if isinstance(model, str) else None
-
-    tagged = tuple(Annotated[m, Tag(m.model_fields["model"].default)] for m in members)
-    return Annotated[Union[tagged], Discriminator(tag)]  # noqa: UP007 (a runtime union)
-
-
-IndoorPathLoss = _by_model("itu_p1238", ItuP1238PathLoss, LogDistancePathLoss)
-IndoorShadowing = _by_model("log_normal", LogNormalShadowing, NoShadowing)
-IndoorFading = _by_model("rayleigh", RayleighFading, RicianFading, NoFading)
+IndoorPathLoss = tagged_union("model", "itu_p1238", ItuP1238PathLoss, LogDistancePathLoss)
+IndoorShadowing = tagged_union("model", "log_normal", LogNormalShadowing, NoShadowing)
+IndoorFading = tagged_union("model", "rayleigh", RayleighFading, RicianFading, NoFading)
 
 
 class MeshNoise(_Model):

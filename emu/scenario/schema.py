@@ -13,25 +13,22 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Iterator
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import (
     BaseModel,
-    ConfigDict,
-    Discriminator,
     Field,
-    Tag,
     ValidationInfo,
     field_validator,
     model_validator,
 )
-from pydantic_core import PydanticCustomError, PydanticUndefined
+from pydantic_core import PydanticUndefined
 
 from devices.addresses import plan_problems
 from devices.algorithms import controller_tree, layers
 from devices.messages import MAX_LOADS, largest_payload_octets
 from emu.scenario.attackers import Attacker, attacker_problems
-from emu.scenario.base import tag_of
+from emu.scenario.base import Section, scenario_error, tag_of, tagged_union
 from emu.scenario.building import Building
 from emu.scenario.faults import FailSafe, Fault, fault_problems
 from emu.scenario.security import Security
@@ -71,13 +68,8 @@ __all__ = [
 MIN_PSDU_OCTETS = 24
 
 
-def _error(message: str, *at: str | int) -> PydanticCustomError:
-    """A validation error about the field at path ``at`` below the model that raises it."""
-    return PydanticCustomError("scenario", "{message}", {"message": message, "at": at})
-
-
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+_error = scenario_error
+_Model = Section
 
 
 Positive = Annotated[float, Field(gt=0)]
@@ -421,24 +413,9 @@ class ThermalNoise(_Model):
     temperature_k: Positive = Field(290.0, description="Noise temperature T of kTB.")
 
 
-def _by_model(default: str, *members: type[_Model]) -> Any:
-    """A union of channel parts told apart by `model`; a mapping without one gets the default."""
-
-    def tag(value: Any) -> Any:
-        model = (
-            value.get("model", default)
-            if isinstance(value, dict)
-            else getattr(value, "model", None)
-        )
-        return model if isinstance(model, str) else None
-
-    tagged = tuple(Annotated[m, Tag(m.model_fields["model"].default)] for m in members)
-    return Annotated[Union[tagged], Discriminator(tag)]  # noqa: UP007 (a runtime union)
-
-
-PathLoss = _by_model("log_distance", LogDistancePathLoss, FreeSpacePathLoss)
-Shadowing = _by_model("log_normal", LogNormalShadowing, NoShadowing)
-Fading = _by_model("rayleigh", RayleighFading, RicianFading, NoFading)
+PathLoss = tagged_union("model", "log_distance", LogDistancePathLoss, FreeSpacePathLoss)
+Shadowing = tagged_union("model", "log_normal", LogNormalShadowing, NoShadowing)
+Fading = tagged_union("model", "rayleigh", RayleighFading, RicianFading, NoFading)
 
 
 class Radio(_Model):
