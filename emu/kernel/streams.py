@@ -130,7 +130,8 @@ class ParkedStream:
 
     Any Generator method can be called (``random``, ``standard_exponential``, ``choice``...);
     the method is looked up when called, so a bound one kept for later draws from the right
-    state still."""
+    state still. Draws of a process's parked streams must come from one thread at a time (a
+    run's world lives on one loop)."""
 
     __slots__ = ("_state", "_inc", "_has_uint32", "_uinteger")
 
