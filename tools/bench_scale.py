@@ -213,6 +213,15 @@ def plot(rows: list[dict], path: Path) -> None:
         a, b = fit(houses, ys)
         cost.plot(houses, ys, marker, label=f"{label}")
         cost.plot(xs, a + b * xs, "--", lw=1, label=f"fit {a:.1f} s + {b * 1e3:.3f} ms/house")
+    for r in rows:  # the cost per house-hour at each size: linear growth keeps it flat
+        cost.annotate(
+            f"{r['cpu_s_per_house_hour'] * 1e3:.1f} ms\nper house-h",
+            (r["houses"], r["cpu_s"]),
+            textcoords="offset points",
+            xytext=(-8, 10),
+            ha="right",
+            fontsize=7,
+        )
     cost.set_xlabel("houses")
     cost.set_ylabel(f"seconds for {duration:g} emulated s")
     cost.set_title("Cost of a run against its size")
