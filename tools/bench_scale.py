@@ -213,14 +213,15 @@ def plot(rows: list[dict], path: Path) -> None:
         a, b = fit(houses, ys)
         cost.plot(houses, ys, marker, label=f"{label}")
         cost.plot(xs, a + b * xs, "--", lw=1, label=f"fit {a:.1f} s + {b * 1e3:.3f} ms/house")
-    for r in rows:  # the cost per house-hour at each size: linear growth keeps it flat
+    # The CPU per house-hour at the ends (linear growth keeps it flat).
+    for r, where, ha in ((rows[0], (10, 12), "left"), (rows[-1], (-8, 10), "right")):
         cost.annotate(
-            f"{r['cpu_s_per_house_hour'] * 1e3:.1f} ms\nper house-h",
+            f"{r['cpu_s_per_house_hour'] * 1e3:.1f} ms CPU per house-hour",
             (r["houses"], r["cpu_s"]),
             textcoords="offset points",
-            xytext=(-8, 10),
-            ha="right",
-            fontsize=7,
+            xytext=where,
+            ha=ha,
+            fontsize=8,
         )
     cost.set_xlabel("houses")
     cost.set_ylabel(f"seconds for {duration:g} emulated s")
