@@ -214,7 +214,7 @@ def plot(rows: list[dict], path: Path) -> None:
         cost.plot(houses, ys, marker, label=f"{label}")
         cost.plot(xs, a + b * xs, "--", lw=1, label=f"fit {a:.1f} s + {b * 1e3:.3f} ms/house")
     # The CPU per house-hour at the ends (linear growth keeps it flat).
-    for r, where, ha in ((rows[0], (10, 12), "left"), (rows[-1], (-8, 10), "right")):
+    for r, where, ha in ((rows[0], (6, 40), "left"), (rows[-1], (-8, 10), "right")):
         cost.annotate(
             f"{r['cpu_s_per_house_hour'] * 1e3:.1f} ms CPU per house-hour",
             (r["houses"], r["cpu_s"]),
