@@ -8,6 +8,7 @@ another, and the same seed reproduces every run byte for byte.
 from __future__ import annotations
 
 import hashlib
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -130,8 +131,8 @@ class ParkedStream:
 
     Any Generator method can be called (``random``, ``standard_exponential``, ``choice``...);
     the method is looked up when called, so a bound one kept for later draws from the right
-    state still. Draws of a process's parked streams must come from one thread at a time (a
-    run's world lives on one loop)."""
+    state still. Each thread has its Generator (runs may go in threads of one process, as a dask
+    worker's); a stream is drawn from by one thread (its run's)."""
 
     __slots__ = ("_state", "_inc", "_has_uint32", "_uinteger")
 
@@ -140,7 +141,7 @@ class ParkedStream:
         self._has_uint32, self._uinteger = has_uint32, uinteger
 
     def _unpark(self) -> np.random.Generator:
-        shared = _SHARED
+        shared = _shared()
         owner = shared.owner
         if owner is not self:
             bits = shared.generator.bit_generator
@@ -181,11 +182,19 @@ class ParkedStream:
 
 
 class _Shared:
-    """The process's one Generator of parked streams, and whose state it holds."""
+    """A thread's one Generator of parked streams, and whose state it holds."""
 
     def __init__(self) -> None:
         self.generator = np.random.Generator(np.random.PCG64(0))
         self.owner: ParkedStream | None = None
 
 
-_SHARED = _Shared()
+_LOCAL = threading.local()  # one per thread: runs in threads of one process (a dask worker's)
+
+
+def _shared() -> _Shared:
+    try:
+        return _LOCAL.shared
+    except AttributeError:
+        _LOCAL.shared = _Shared()
+        return _LOCAL.shared
