@@ -44,6 +44,30 @@ def test_a_parked_stream_draws_what_its_generator_draws_whatever_draws_between()
         assert np.array_equal(a, b), (k, method)
 
 
+def test_parked_streams_in_two_threads_draw_what_they_draw_alone():
+    """Runs may go in threads of one process (a dask worker's): each thread parks its own."""
+    import threading
+
+    def draws(seed: int) -> list[float]:
+        streams = [RandomStreams(seed).parked(f"house/{k}/users") for k in range(20)]
+        return [x for _ in range(200) for s in streams for x in s.random(3).tolist()]
+
+    alone = {seed: draws(seed) for seed in (1, 2)}
+    together: dict[int, list[float]] = {}
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # the threads take turns between (and within) draws
+    threads = [
+        threading.Thread(target=lambda seed=seed: together.update({seed: draws(seed)}))
+        for seed in (1, 2)
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    sys.setswitchinterval(interval)
+    assert together == alone
+
+
 @pytest.mark.parametrize("seed", [0, 1, 7, 2**32 + 5, 2**70 + 3])
 def test_streams_seeded_all_at_once_are_numpys_seedsequence_streams(seed):
     streams = RandomStreams(seed, "lab/")
