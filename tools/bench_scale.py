@@ -237,7 +237,7 @@ def plot(rows: list[dict], path: Path) -> None:
     memory.set_xlabel("houses")
     memory.set_ylabel("MiB")
     memory.set_title("Peak memory against size")
-    memory.legend(fontsize=8, loc="center right")
+    memory.legend(fontsize=8, loc="lower right")
     memory.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
