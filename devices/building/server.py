@@ -227,7 +227,13 @@ class LabServer(Node):
                 port = self.ports[j][p]
                 port.wanted = not mask >> (RANKS - priority) & 1
                 off += not port.wanted
-                if port.output != port.wanted and now >= port.pending_until:
+                # It switches back on only what it held off: a port someone else switched
+                # off (a user, in a live run) stays off.
+                if (
+                    port.output != port.wanted
+                    and (port.held or not port.wanted)
+                    and now >= port.pending_until
+                ):
                     self._set(j, p, port.wanted)
         self.wanted_off = off
 

@@ -14,7 +14,8 @@ Frames (JSON-RPC 2.0 as Shelly uses it; docs/devices.md)::
 
 Methods: ``Switch.Set`` (params ``id``, ``on``; result ``was_on``), ``Switch.GetStatus``
 (``id``; ``output``, ``apower``, ``voltage``, ``current``, ``freq``, ``pf``, ``aenergy``...),
-``Shelly.GetStatus`` (every ``switch:N`` and ``sys``), ``Shelly.GetDeviceInfo``. Switch ids are
+``Shelly.GetStatus`` (every ``switch:N`` and ``sys``), ``Shelly.GetDeviceInfo``,
+``Shelly.GetConfig`` (``sys`` and every ``switch:N``: what aioshelly reads). Switch ids are
 0..3. Errors, with Shelly's codes: an unknown method 404 ("No handler for ..."), a parameter
 missing or of the wrong type -103 (INVALID ARGUMENT), a switch id out of range -105
 (NOT FOUND, "Bad id=N"); octets that are not a JSON object -32700 / -32600 (JSON-RPC 2.0's
@@ -90,6 +91,26 @@ class SwitchState:
         out["sys"] = {"mac": self.mac, "uptime": int(self.uptime_s)}
         return out
 
+    def config(self) -> dict[str, Any]:
+        """The result of ``Shelly.GetConfig``: the system's identity and each switch's
+        settings (those of a Pro 4PM out of the box; none can be changed here)."""
+        out: dict[str, Any] = {
+            "sys": {
+                "device": {"name": self.name, "mac": self.mac, "fw_id": FIRMWARE},
+                "location": {"tz": "Asia/Tokyo"},
+            }
+        }
+        for k in range(len(self.channels)):
+            out[f"switch:{k}"] = {
+                "id": k,
+                "name": None,
+                "in_mode": "follow",
+                "initial_state": "restore_last",
+                "auto_on": False,
+                "auto_off": False,
+            }
+        return out
+
     def device_info(self) -> dict[str, Any]:
         """The result of ``Shelly.GetDeviceInfo``."""
         return {
@@ -152,6 +173,8 @@ def _call(
         return state.status(), state
     if method == "Shelly.GetDeviceInfo":
         return state.device_info(), state
+    if method == "Shelly.GetConfig":
+        return state.config(), state
     raise RpcError(NO_HANDLER, f"No handler for {method}")
 
 

@@ -12,7 +12,9 @@ status over their outbound channel.
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 from devices.building.loads import Outlet
 from devices.building.shelly import Channel, SwitchState, handle_request, notify_status
@@ -50,6 +52,9 @@ class PowerSwitch(Node):
         self.requests = 0
         self.commands = 0  # Switch.Set requests that changed a relay
         self.notifications = 0
+        # Outside observers of every NotifyStatus (a live run's WebSocket clients): called
+        # with (ts, port, changed fields). None in an ordinary run: it costs nothing.
+        self.listeners: list[Callable[[float, int, dict[str, Any]], None]] = []
         station.on_receive = self.on_receive
         for k, outlet in enumerate(outlets):
             outlet.on_change = self._metered(k)
@@ -64,16 +69,23 @@ class PowerSwitch(Node):
             self.answer(src, payload)
 
     def answer(self, src: int, payload: bytes) -> bytes | None:
-        """Handle one request now: respond, and switch what it switched."""
+        """Handle one request from the WLAN now: respond, and switch what it switched."""
+        response = self.handle(payload, source="UDP")
+        if response is not None:
+            self.station.send(src, response)
+        return response
+
+    def handle(self, payload: bytes, source: str) -> bytes | None:
+        """Answer one request that came in by ``source`` (the status's ``source`` after a
+        Switch.Set: "UDP" from the server, "HTTP_in" or "WS_in" from outside a live run) and
+        switch what it switched; the response octets (None for a notification)."""
         self.requests += 1
-        response, state = handle_request(self.snapshot(), payload, source="UDP")
+        response, state = handle_request(self.snapshot(), payload, source=source)
         for k, channel in enumerate(state.channels):
             if channel.output != self.outlets[k].on:
                 self.commands += 1
                 self.outlets[k].switch(channel.output)  # notifies through _metered
         self.state = replace(state, channels=self._channels(state.channels))
-        if response is not None:
-            self.station.send(src, response)
         return response
 
     def snapshot(self) -> SwitchState:
@@ -108,5 +120,7 @@ class PowerSwitch(Node):
             self.station.send(
                 self.server, notify_status(self.state, {k: fields}, now, self.server_name)
             )
+            for listener in self.listeners:
+                listener(now, k, fields)
 
         return changed

@@ -58,6 +58,27 @@ def validate(scenario: str) -> None:
     help="Serve a live dashboard while the run goes (docs/dashboard.md); a paced run "
     "(--speed) also takes operator actions with the token printed at start.",
 )
+@click.option(
+    "--live",
+    is_flag=True,
+    help="A live run (docs/live.md): paced (--speed, default 1), serving the building's "
+    "switches on real HTTP (Shelly Gen2 API), one port each from --base-port.",
+)
+@click.option(
+    "--base-port",
+    type=click.IntRange(0, 65535),
+    default=8800,
+    show_default=True,
+    help="--live: the first switch's TCP port (switch i on base + i; 0: any free ports).",
+)
+@click.option(
+    "--controller",
+    "controllers",
+    multiple=True,
+    metavar="NODE=URL",
+    help="Replace an upper controller (area/L/I; area/1/0 is the top) by an outside one "
+    "over WebSocket at URL (docs/live.md); in a virtual-time run, in lockstep.",
+)
 @serve_options
 def run(
     scenario: str,
@@ -71,6 +92,9 @@ def run(
     dashboard: bool,
     host: str,
     port: int,
+    live: bool,
+    base_port: int,
+    controllers: tuple[str, ...],
 ) -> None:
     """Run a scenario and write its results directory.
 
@@ -78,15 +102,19 @@ def run(
     --trace, trace.pcap. Ctrl-C stops the run and keeps what was written.
     """
     from emu.run import default_workers, run_scenario
+    from emu.run.attach import AttachError
     from emu.run.stopping import StopNow, exit_status, signal_name
 
     if speed is not None and speed <= 0:
         fail(f"--speed: must be > 0, got {speed}")
+    if live and speed is None:
+        speed = 1.0
     loaded = load_scenario_or_fail(
         scenario, **{"seed": seed, "duration_s": duration, "output.trace": trace}
     )
     out_dir = Path(out or loaded.results_dir)
-    live, server = _dashboard(host, port, speed) if dashboard else (None, None)
+    attachments = _attachments(loaded, live, host, base_port, controllers)
+    watch, server = _dashboard(host, port, speed) if dashboard else (None, None)
     try:
         with _Progress(loaded.duration_s) as progress:
             outcome = run_scenario(
@@ -96,8 +124,13 @@ def run(
                 progress=progress,
                 workers=workers or default_workers(loaded),
                 stop_grace_s=stop_grace,
-                watch=live,
+                watch=watch,
+                attachments=attachments,
             )
+    except AttachError as error:
+        if server is not None:
+            server.stop()
+        fail(str(error))
     except StopNow as stop:
         click.echo(
             f"emu run: {stop}; stopped by {signal_name(stop.signum)}. What was on disk is in "
@@ -128,6 +161,25 @@ def run(
         click.echo(f"replay it: emu view {outcome.results}", err=True)
     if outcome.signal is not None:
         sys.exit(exit_status(outcome.signal))
+
+
+def _attachments(loaded, live: bool, host: str, base_port: int, controllers: tuple[str, ...]):
+    """What --live and --controller plug into the run (``emu.run.attach``)."""
+    attachments: list = []
+    if live:
+        from emu.live.switches import LiveSwitches
+
+        attachments.append(
+            LiveSwitches(host, base_port, announce=lambda line: click.echo(line, err=True))
+        )
+    if controllers:
+        from emu.live.controller import ExternalControllers, parse_controllers
+
+        try:
+            attachments.append(ExternalControllers(parse_controllers(controllers)))
+        except ValueError as error:
+            fail(f"--controller: {error}")
+    return attachments
 
 
 def _dashboard(host: str, port: int, speed: float | None):

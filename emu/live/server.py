@@ -15,20 +15,19 @@ to loopback; a bad request gets a 4xx answer with its reason in JSON, never a tr
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import hmac
 import ipaddress
 import json
 import logging
 import math
 import secrets
-import threading
 from pathlib import Path
 from typing import Any, Protocol
 
 from aiohttp import WSMsgType, web
 
 from emu.live.schema import hello_json
+from emu.live.threads import ServerThread
 from emu.run.watch import Action
 
 STATIC = Path(__file__).parent / "static"
@@ -287,7 +286,8 @@ def _action(body: Any, faults: list[str]) -> Action:
 
 
 class DashboardThread:
-    """The server on its own loop in a daemon thread: `start` returns its URL."""
+    """The server on its own loop in a daemon thread (`ServerThread`): `start` returns its
+    URL."""
 
     def __init__(
         self,
@@ -301,11 +301,8 @@ class DashboardThread:
         self.host = host
         self.port = port
         self.token = token
-        self.loop = asyncio.new_event_loop()
-        self.thread = threading.Thread(target=self._serve, name="emu-dashboard", daemon=True)
-        self._ready = threading.Event()
-        self._failed: BaseException | None = None
-        self._runner: web.AppRunner | None = None
+        self.server = ServerThread(host, name="emu-dashboard")
+        self.loop = self.server.loop
 
     @property
     def url(self) -> str:
@@ -317,47 +314,13 @@ class DashboardThread:
             bind = getattr(s, "bind", None)
             if bind is not None:
                 bind(self.loop)
-        self.thread.start()
-        self._ready.wait()
-        if self._failed is not None:
-            raise self._failed
-        return self.url
-
-    def _serve(self) -> None:
-        asyncio.set_event_loop(self.loop)
-        try:
-            self.loop.run_until_complete(self._open())
-        except BaseException as error:  # noqa: BLE001 - handed to start()
-            self._failed = error
-            self._ready.set()
-            return
-        self._ready.set()
-        self.loop.run_forever()
-        self.loop.run_until_complete(self._close())
-        self.loop.close()
-
-    async def _open(self) -> None:
         app = make_app(self.sources, self.token, loopback_only=_loopback(self.host))
-        self._runner = web.AppRunner(
-            app, access_log=None, handle_signals=False, shutdown_timeout=2.0
-        )
-        await self._runner.setup()
-        site = web.TCPSite(self._runner, self.host, self.port, reuse_address=True)
-        await site.start()
-        if self.port == 0:
-            self.port = self._runner.addresses[0][1]
-
-    async def _close(self) -> None:
-        if self._runner is not None:
-            await self._runner.cleanup()
+        (self.port,) = self.server.start(lambda: [(app, self.port)])
+        return self.url
 
     def stop(self, linger_s: float = 0.5) -> None:
         """Let the last messages go out (``linger_s``), then close every connection."""
-        if not self.thread.is_alive():
-            return
-        with contextlib.suppress(RuntimeError):
-            self.loop.call_soon_threadsafe(self.loop.call_later, linger_s, self.loop.stop)
-        self.thread.join(timeout=linger_s + 10)
+        self.server.stop(linger_s)
 
 
 def serve_live(

@@ -15,7 +15,7 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,6 +26,7 @@ from emu.build import plan_clusters
 from emu.kernel import freeze_world, rare_gc
 from emu.kernel.streams import RandomStreams
 from emu.record.results import ResultsDir
+from emu.run.attach import Attached, Attachment
 from emu.run.collate import BACKBONE_TRACE, collate, covered_until
 from emu.run.shard import LocalShard, Message, RemoteShard, ShardError, ShardReport
 from emu.run.split import split_clusters
@@ -40,10 +41,12 @@ from emu.scenario import Scenario, dump_scenario
 Progress = Callable[[float, int], None]  # (emulated seconds, frames sent so far)
 
 # What a run writes in its directory (an earlier run's are removed first). events.jsonl: the
-# operator's actions on a paced run (docs/dashboard.md), written only when there were some.
+# operator's actions on a paced run (docs/dashboard.md) and what attachments recorded (users'
+# requests, lost controllers: docs/live.md), written only when there were some; devices.json:
+# a live run's devices and their ports (docs/live.md).
 RUN_FILES = (
     "summary.json", "power", "houses", "rooms", "frames", "trace.pcap", BACKBONE_TRACE,
-    "events.jsonl", ".shards",
+    "events.jsonl", "devices.json", ".shards",
 )  # fmt: skip
 
 MAX_WINDOW_S = 30.0  # emulated seconds between two looks at progress and Ctrl-C
@@ -72,6 +75,7 @@ def run_scenario(
     stop_requested: Callable[[], int | None] | None = None,
     stop_grace_s: float = GRACE_S,
     watch: Watch | None = None,
+    attachments: Sequence[Attachment] = (),
 ) -> RunOutcome:
     """Run ``scenario`` and write its results directory.
 
@@ -90,11 +94,15 @@ def run_scenario(
 
     ``watch``: a live view (``emu.run.watch``) handed snapshots and events as the run goes,
     and, in a paced run, the operator's actions. The results are the same bytes with or
-    without it (but for the actions, recorded in ``events.jsonl``)."""
+    without it (but for the actions, recorded in ``events.jsonl``).
+
+    ``attachments``: what the outside plugs into the run once it is built
+    (``emu.run.attach``: a live run's servers, outside controllers), detached when it ends."""
     if workers < 1:
         raise ValueError(f"workers must be >= 1, not {workers}")
     with rare_gc():
         run = _Run(scenario, Path(out_dir), speed, progress, workers, stop_requested, watch)
+        run.attachments = list(attachments)
         run.stop.grace_s = stop_grace_s
         return run.run()
 
@@ -168,6 +176,18 @@ class _Run:
         self.reached = 0.0  # every shard has run up to here
         self.failed: set[int] = set()  # shards whose worker died or failed
         self.stop = StopRequest(self._on_stop)
+        self.attachments: list[Attachment] = []
+        self.attached: list[Attachment] = []
+
+    def _record(self, event: Event) -> None:
+        """An attachment's event: in events.jsonl, and for the live view."""
+        self.operator_events.append(event)
+        if self.watcher is not None:
+            self.watcher.watch.event(event)
+
+    def _detach(self) -> None:
+        while self.attached:
+            self.attached.pop().detach()
 
     def _post(self, arrival: float, cluster: int, message: bytes) -> None:
         self.inbox[self.shard_of[cluster]].append((arrival, cluster, message))
@@ -193,6 +213,7 @@ class _Run:
                 reports = self._finish()
                 aborted = False
             finally:
+                self._detach()  # (done already, unless the run failed or stopped at once)
                 for remote in self.remotes:  # a worker still busy is killed at once
                     remote.close(wait_s=0.0 if aborted else 10.0)
                 if self.upper is not None and not aborted:
@@ -231,6 +252,20 @@ class _Run:
             self.watcher.started(relayed, self.local.world.period_s)
             if self.speed is not None:
                 self._tick(self.watcher.tick_interval_s())
+        paced = self.speed is not None
+        parts = Attached(
+            scenario,
+            self.results.path,
+            self.speed,
+            self.local.world if paced else None,
+            self.local.loop if paced else None,
+            self.upper,
+            self.supply,
+            self._record,
+        )
+        for attachment in self.attachments:
+            attachment.attach(parts)
+            self.attached.append(attachment)
 
     def _tick(self, step_s: float) -> None:
         """A paced run's snapshots, on its loop: the operator's actions, then the state."""
@@ -290,6 +325,7 @@ class _Run:
         """Every living shard finished (tables closed) at the time it reached."""
         local = self.local
         assert local is not None
+        self._detach()  # nothing from outside reaches the world once it stops
         alive = [r for r in self.remotes if r.index not in self.failed]
         for remote in alive:
             remote.start_finish(None)
@@ -319,7 +355,9 @@ class _Run:
         """The summary, the operator's actions (if any), and the watch told."""
         self.results.write_summary(summary)
         if self.operator_events:
-            self.results.write_text("events.jsonl", events_jsonl(self.operator_events))
+            # in time order: the upper layers' events of a window come after its shards'
+            events = sorted(self.operator_events, key=lambda e: e.t_s)
+            self.results.write_text("events.jsonl", events_jsonl(events))
         if self.watcher is not None:
             self.watcher.finished(self.reached, summary)
 

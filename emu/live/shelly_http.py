@@ -1,0 +1,257 @@
+"""One emulated switch's Shelly Gen2 API on real HTTP (aiohttp), as a Pro 4PM serves it.
+
+- ``GET /shelly``: the device's identification (``Shelly.GetDeviceInfo``'s result);
+- ``GET /rpc/<Method>?params`` and ``POST /rpc/<Method>`` (params as a JSON object): the
+  result alone (200), or the error object alone (``{"code", "message"}``, with an HTTP
+  status of our choosing: 404 for an unknown method, 400 for a bad request or argument);
+- ``POST /rpc``: a whole JSON-RPC 2.0 frame in, the whole response frame out (200; errors
+  are in the frame), nothing for a notification (204);
+- WebSocket ``/rpc``: frames both ways; once a client has sent a frame with a ``src``, it
+  gets a ``NotifyStatus`` (``dst`` its ``src``) at every change of a port's relay or power.
+
+The requests themselves are answered by the switch's own firmware on the run's loop
+(`Endpoint.call`, the same ``devices.building.shelly.handle_request`` as on the emulated
+WLAN), so a request from outside is the same octets in, the same octets out. Nothing raises:
+a malformed request gets its protocol's error answer, an unexpected failure a logged 500.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from collections.abc import Awaitable, Callable, Mapping
+from typing import Any
+
+from aiohttp import WSMsgType, web
+
+from devices.building.shelly import (
+    INVALID_REQUEST,
+    MAX_REQUEST_OCTETS,
+    NO_HANDLER,
+    PARSE_ERROR,
+    SwitchState,
+    notify_status,
+)
+from emu.live.threads import is_loopback
+
+log = logging.getLogger("emu.live.switches")
+HTTP_SRC = "http"  # the "src" of a request made of a URL (GET or POST /rpc/<Method>)
+CLIENT_QUEUE = 1000  # frames a WebSocket client may fall behind before it is closed
+UNAVAILABLE = 503  # the run has ended (or is not answering): our code, in Shelly's style
+
+
+class RunEnded(RuntimeError):
+    """The run is over (or stopping): no device answers any more."""
+
+
+def query_params(query: Mapping[str, str]) -> dict[str, Any]:
+    """A query string's parameters as the Shelly firmware reads them: ``true``, ``false``,
+    ``null`` and numbers are typed, a value starting with ``{``, ``[`` or ``"`` is JSON
+    (when it parses), anything else is a string."""
+    out: dict[str, Any] = {}
+    for key, raw in query.items():
+        out[key] = _query_value(raw)
+    return out
+
+
+def _query_value(raw: str) -> Any:
+    if raw in ("true", "false", "null") or raw[:1] in ('{', '[', '"'):
+        try:
+            return json.loads(raw)
+        except (ValueError, RecursionError):
+            return raw
+    try:
+        number = json.loads(raw)
+    except (ValueError, RecursionError):
+        return raw
+    return number if isinstance(number, int | float) and not isinstance(number, bool) else raw
+
+
+def _frame(method: str, params: dict[str, Any]) -> bytes:
+    return json.dumps({"id": 1, "src": HTTP_SRC, "method": method, "params": params}).encode()
+
+
+def _status_of(code: int) -> int:
+    return 404 if code == NO_HANDLER else UNAVAILABLE if code == UNAVAILABLE else 400
+
+
+def _error_body(code: int, message: str) -> web.Response:
+    return web.json_response({"code": code, "message": message}, status=_status_of(code))
+
+
+class Endpoint:
+    """What the HTTP side of one switch needs: ``call(payload, source)`` answers a request
+    (on the run's loop; raises `RunEnded`), and the WebSocket clients to notify."""
+
+    def __init__(
+        self,
+        identity: SwitchState,
+        call: Callable[[bytes, str], Awaitable[bytes | None]],
+    ) -> None:
+        self.identity = identity  # device id and MAC, for the notifications' "src"
+        self.call = call
+        self.clients: dict[asyncio.Queue, str] = {}  # queue -> the client's "src"
+
+    def notify(self, ts: float, port: int, fields: dict[str, Any]) -> None:
+        """A port changed (on the server's loop): a NotifyStatus to every client."""
+        for queue, dst in list(self.clients.items()):
+            frame = notify_status(self.identity, {port: fields}, ts, dst)
+            try:
+                queue.put_nowait(frame)
+            except asyncio.QueueFull:  # too slow: closed (None)
+                del self.clients[queue]
+                queue.get_nowait()
+                queue.put_nowait(None)
+
+    def close_clients(self) -> None:
+        for queue in list(self.clients):
+            if queue.full():
+                queue.get_nowait()
+            queue.put_nowait(None)
+        self.clients.clear()
+
+
+def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Application:
+    """The aiohttp application of one switch. ``loopback_only``: refuse requests whose Host
+    is not a loopback name (served on loopback: no DNS rebinding from a web page)."""
+
+    @web.middleware
+    async def guard(request: web.Request, handler):
+        if loopback_only:
+            host = (request.host or "").rsplit(":", 1)[0].strip("[]")
+            if not is_loopback(host):
+                return web.json_response(
+                    {"code": 403, "message": f"host {host!r} is not served here"}, status=403
+                )
+        try:
+            return await handler(request)
+        except web.HTTPException as error:
+            if error.status < 400:
+                raise
+            return web.json_response(
+                {"code": error.status, "message": error.reason}, status=error.status
+            )
+        except RunEnded:
+            return _error_body(UNAVAILABLE, "the run has ended")
+        except Exception:  # noqa: BLE001 - a bug: logged here, a plain 500 for the client
+            log.exception("switch %s: %s %s failed", endpoint.identity.name, request.method,
+                          request.path)  # fmt: skip
+            return web.json_response(
+                {"code": 500, "message": "internal error (see the server's log)"}, status=500
+            )
+
+    app = web.Application(middlewares=[guard], client_max_size=MAX_REQUEST_OCTETS)
+
+    async def answer(payload: bytes, source: str) -> dict[str, Any] | None:
+        response = await endpoint.call(payload, source)
+        return None if response is None else json.loads(response)
+
+    async def shelly(request: web.Request) -> web.Response:
+        frame = await answer(_frame("Shelly.GetDeviceInfo", {}), "HTTP_in")
+        assert frame is not None
+        return web.json_response(frame["result"])
+
+    async def method(request: web.Request) -> web.Response:
+        name = request.match_info["method"]
+        if request.method == "POST":
+            body = await request.read()
+            if body.strip():
+                try:
+                    params = json.loads(body)
+                except (ValueError, RecursionError):
+                    return _error_body(PARSE_ERROR, "Parse error")
+                if not isinstance(params, dict):
+                    return _error_body(INVALID_REQUEST, "params must be a JSON object")
+            else:
+                params = {}
+            params = {**query_params(request.query), **params}
+        else:
+            params = query_params(request.query)
+        frame = await answer(_frame(name, params), "HTTP_in")
+        assert frame is not None  # a request with an id is always answered
+        if "error" in frame:
+            return _error_body(frame["error"]["code"], frame["error"]["message"])
+        return web.json_response(frame["result"])
+
+    async def rpc(request: web.Request) -> web.StreamResponse:
+        if request.method == "GET":
+            if request.headers.get("Upgrade", "").lower() == "websocket":
+                return await websocket(request)
+            return _error_body(INVALID_REQUEST, "GET /rpc is the WebSocket: POST a frame")
+        response = await endpoint.call(await request.read(), "HTTP_in")
+        if response is None:
+            return web.Response(status=204)  # a notification: acted on, not answered
+        return web.Response(body=response, content_type="application/json")
+
+    async def websocket(request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(protocols=("json-rpc",), max_msg_size=MAX_REQUEST_OCTETS)
+        await ws.prepare(request)
+        queue: asyncio.Queue = asyncio.Queue(maxsize=CLIENT_QUEUE)
+        sender = asyncio.ensure_future(_send(ws, queue))
+        try:
+            async for message in ws:
+                if message.type not in (WSMsgType.TEXT, WSMsgType.BINARY):
+                    break
+                data = message.data
+                payload = data.encode() if isinstance(data, str) else data
+                if queue not in endpoint.clients:
+                    src = _src_of(payload)
+                    if src is not None:
+                        endpoint.clients[queue] = src
+                try:
+                    response = await endpoint.call(payload, "WS_in")
+                except RunEnded:
+                    await ws.close(code=1001, message=b"the run has ended")
+                    break
+                if response is not None:
+                    _put(queue, response)
+        finally:
+            endpoint.clients.pop(queue, None)
+            _put(queue, None)
+            await sender
+        return ws
+
+    async def close_clients(app: web.Application) -> None:
+        endpoint.close_clients()
+
+    app.on_shutdown.append(close_clients)
+    app.add_routes(
+        [
+            web.get("/shelly", shelly),
+            web.get("/rpc", rpc),
+            web.post("/rpc", rpc),
+            web.get("/rpc/{method}", method),
+            web.post("/rpc/{method}", method),
+        ]
+    )
+    return app
+
+
+def _put(queue: asyncio.Queue, item: bytes | None) -> None:
+    if queue.full():
+        queue.get_nowait()
+    queue.put_nowait(item)
+
+
+async def _send(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:
+    """One writer per socket: the responses and the notifications, in order."""
+    while True:
+        frame = await queue.get()
+        if frame is None or ws.closed:
+            if not ws.closed:
+                await ws.close(code=1001, message=b"closing")
+            return
+        try:
+            await ws.send_str(frame.decode())
+        except (ConnectionError, RuntimeError):
+            return
+
+
+def _src_of(payload: bytes) -> str | None:
+    try:
+        frame = json.loads(payload)
+    except (ValueError, RecursionError, UnicodeDecodeError):
+        return None
+    src = frame.get("src") if isinstance(frame, dict) else None
+    return src if isinstance(src, str) and src else None

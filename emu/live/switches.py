@@ -1,0 +1,194 @@
+"""A live run's building switches on real HTTP, one port each (``emu run --live``).
+
+`LiveSwitches` is an attachment (``emu.run.attach``): once the paced run is built it serves
+every switch of the building (``emu.live.shelly_http``) on ``base_port + index`` (0: any free
+port), writes ``devices.json`` into the results, and bridges each request to the switch's
+firmware on the run's loop (``call_soon_threadsafe``: a paced loop wakes for it and handles it
+at the emulated instant it arrives). A request that switches a relay is a user's action: it is
+applied to the emulated appliances, recorded as a ``user`` event (``events.jsonl``), and the
+lab server sees it as it sees any change: the switch's NotifyStatus, its next status poll,
+the room meter's next reading. When the run ends, requests get 503 and the servers close.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Callable
+from concurrent.futures import Future
+from pathlib import Path
+from typing import Any
+
+from devices.building.switch import PowerSwitch
+from emu.kernel import VirtualTimeLoop
+from emu.live.shelly_http import Endpoint, RunEnded, make_switch_app
+from emu.live.threads import ServerThread, is_loopback
+from emu.run.attach import AttachError, Attached
+from emu.run.watch import Event
+from emu.scenario import Scenario
+
+DEFAULT_BASE_PORT = 8800
+ANSWER_TIMEOUT_S = 5.0  # wall seconds a request waits for the run's loop
+
+
+class LiveSwitches:
+    """Serve a paced building run's switches. ``announce(line)`` is told where they are."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        base_port: int = DEFAULT_BASE_PORT,
+        announce: Callable[[str], None] | None = None,
+    ) -> None:
+        self.host = host
+        self.base_port = base_port
+        self.announce = announce
+        self.server: ServerThread | None = None
+        self.switches: list[PowerSwitch] = []
+        self.endpoints: list[Endpoint] = []
+        self.ports: list[int] = []
+        self.devices: list[dict[str, Any]] = []
+        self.loop: VirtualTimeLoop | None = None
+        self.record: Callable[[Event], None] = lambda event: None
+        self.attached = False
+
+    # -- the attachment -------------------------------------------------------------------
+
+    def attach(self, run: Attached) -> None:
+        if run.world is None or run.loop is None:
+            raise AttachError("switches are served on HTTP only in a paced run (--live)")
+        self.switches = list(getattr(run.world, "switches", []))
+        self.loop, self.record = run.loop, run.record
+        self.attached = True
+        if self.switches:
+            self._serve()
+        self.devices = device_table(run.scenario, self.switches, self.host, self.ports)
+        Path(run.results, "devices.json").write_text(
+            json.dumps({"host": self.host, "devices": self.devices}, indent=1) + "\n"
+        )
+        if self.announce is not None:
+            for d in self.devices:
+                self.announce(f"switch {d['name']} ({d['lab']}, room {d['room']}): {d['url']}")
+
+    def _serve(self) -> None:
+        server = ServerThread(self.host, name="emu-switches")
+        loopback = is_loopback(self.host)
+        self.endpoints = [
+            Endpoint(switch.state, self._caller(j)) for j, switch in enumerate(self.switches)
+        ]
+        wanted = [self.base_port + j if self.base_port else 0 for j in range(len(self.switches))]
+        try:
+            self.ports = server.start(
+                lambda: [
+                    (make_switch_app(e, loopback_only=loopback), port)
+                    for e, port in zip(self.endpoints, wanted, strict=True)
+                ]
+            )
+        except OSError as error:
+            raise AttachError(
+                f"--live: cannot serve the switches on {self.host}, ports "
+                f"{wanted[0]}..{wanted[-1]}: {error.strerror or error}"
+            ) from None
+        self.server = server
+        for switch, endpoint in zip(self.switches, self.endpoints, strict=True):
+            switch.listeners.append(self._notifier(endpoint))
+
+    def detach(self) -> None:
+        self.attached = False
+        for switch in self.switches:
+            switch.listeners.clear()
+        if self.server is not None:
+            self.server.stop(linger_s=0.1)
+            self.server = None
+
+    # -- the bridge to the run's loop ------------------------------------------------------
+
+    def _caller(self, j: int):
+        async def call(payload: bytes, source: str) -> bytes | None:
+            future: Future[bytes | None] = Future()
+            loop = self.loop
+            if loop is None or not self.attached:
+                raise RunEnded()
+            try:
+                loop.call_soon_threadsafe(self._apply, j, payload, source, future)
+            except RuntimeError:  # the run's loop is closed
+                raise RunEnded() from None
+            try:
+                return await asyncio.wait_for(asyncio.wrap_future(future), ANSWER_TIMEOUT_S)
+            except TimeoutError:
+                raise RunEnded() from None
+
+        return call
+
+    def _apply(self, j: int, payload: bytes, source: str, future: Future) -> None:
+        """On the run's loop: the switch's firmware answers; a relay it switched is an event."""
+        if future.done():
+            return
+        if not self.attached:
+            future.set_exception(RunEnded())
+            return
+        switch = self.switches[j]
+        before = [outlet.on for outlet in switch.outlets]
+        try:
+            response = switch.handle(payload, source)
+        except Exception as error:  # noqa: BLE001 - handed to the HTTP side (a 500, logged)
+            future.set_exception(error)
+            return
+        assert self.loop is not None
+        t = self.loop.time()
+        for k, outlet in enumerate(switch.outlets):
+            if outlet.on != before[k]:
+                name = switch.state.name
+                self.record(
+                    Event(
+                        t,
+                        "user",
+                        f"{name} port {k} switched {'on' if outlet.on else 'off'} ({source})",
+                        {"switch": name, "port": k, "on": outlet.on, "source": source},
+                    )
+                )
+        future.set_result(response)
+
+    def _notifier(self, endpoint: Endpoint):
+        assert self.server is not None
+        loop = self.server.loop
+
+        def notify(ts: float, port: int, fields: dict[str, Any]) -> None:
+            if endpoint.clients:  # (read across threads: at worst one notification late)
+                loop.call_soon_threadsafe(endpoint.notify, ts, port, dict(fields))
+
+        return notify
+
+
+def device_table(
+    scenario: Scenario, switches: list[PowerSwitch], host: str, ports: list[int]
+) -> list[dict[str, Any]]:
+    """``devices.json``'s devices: every switch, where it is, its ports and its URL."""
+    where: dict[str, tuple[str, str, Any]] = {}
+    if scenario.building is not None:
+        for lab in scenario.building.labs:
+            for room in lab.rooms:
+                for sw in room.switches:
+                    where[sw.name] = (lab.name, room.name, sw)
+    shown = f"[{host}]" if ":" in host else host
+    out = []
+    for j, (switch, port) in enumerate(zip(switches, ports, strict=True)):
+        lab, room, spec = where[switch.state.name]
+        out.append(
+            {
+                "index": j,
+                "name": switch.state.name,
+                "kind": "shelly_pro_4pm",
+                "id": switch.state.device_id,
+                "mac": switch.state.mac,
+                "lab": lab,
+                "room": room,
+                "port": port,
+                "url": f"http://{shown}:{port}/",
+                "ports": [
+                    {"id": k, "priority": p.priority, "loads": list(p.loads)}
+                    for k, p in enumerate(spec.ports)
+                ],
+            }
+        )
+    return out

@@ -1,0 +1,59 @@
+"""What the outside may plug into a run: real interfaces served while it goes (a live run's
+switches on HTTP), controllers replaced by outside processes, a utility's VTN at the top.
+
+An `Attachment` is handed the run's parts once they are built (`Attached`) and told when
+the run is over (`detach`, before the loops close). It may change the run only through what
+it is given: the paced shard's world (its devices take outside requests on the run's loop),
+the upper layers (a controller's allocation taken from outside), the supply plan (a limit
+from outside), and ``record`` for the events it makes, which the run writes to
+``events.jsonl`` and tells its live view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+from emu.build import World
+from emu.kernel import VirtualTimeLoop
+from emu.run.supply import SupplyPlan
+from emu.run.upper import UpperLayers
+from emu.run.watch import Event
+from emu.scenario import Scenario
+
+
+class AttachError(RuntimeError):
+    """An attachment cannot be plugged in (a port in use, a controller not reachable): the
+    run does not start, and the message says why."""
+
+
+@dataclass
+class Attached:
+    """A run's parts, as an attachment gets them.
+
+    ``world`` and ``loop``: the shard of a paced run (its only one: a paced run has one
+    worker), None in a virtual-time run, whose shards may be in other processes. ``upper``:
+    the layers above the clusters (None with one cluster). ``record(event)``: called on the
+    run's thread (the loop's callbacks, or the upper layers'), never from another."""
+
+    scenario: Scenario
+    results: Path
+    speed: float | None
+    world: World | None
+    loop: VirtualTimeLoop | None
+    upper: UpperLayers | None
+    supply: SupplyPlan
+    record: Callable[[Event], None]
+
+
+class Attachment(Protocol):
+    def attach(self, run: Attached) -> None:
+        """The run is built and about to go (raise to refuse it: the run does not start)."""
+        ...
+
+    def detach(self) -> None:
+        """The run is over (or stopping): close everything; called once, on the run's thread,
+        before its loops close."""
+        ...
