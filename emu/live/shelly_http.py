@@ -56,7 +56,7 @@ def query_params(query: Mapping[str, str]) -> dict[str, Any]:
 
 
 def _query_value(raw: str) -> Any:
-    if raw in ("true", "false", "null") or raw[:1] in ('{', '[', '"'):
+    if raw in ("true", "false", "null") or raw[:1] in ("{", "[", '"'):
         try:
             return json.loads(raw)
         except (ValueError, RecursionError):

@@ -23,7 +23,7 @@ from devices.building.switch import PowerSwitch
 from emu.kernel import VirtualTimeLoop
 from emu.live.shelly_http import Endpoint, RunEnded, make_switch_app
 from emu.live.threads import ServerThread, is_loopback
-from emu.run.attach import AttachError, Attached
+from emu.run.attach import Attached, AttachError
 from emu.run.watch import Event
 from emu.scenario import Scenario
 
