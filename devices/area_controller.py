@@ -10,12 +10,16 @@ A child that falls silent (its link is cut, it crashed) is counted, with ``silen
 at its last report, as if nothing had changed; with ``"last_limit"``, once it has missed
 ``silent_after_periods`` reports, at the limit it was last sent, as if it used it all. A crash
 (``power_off``) loses what it knew; ``power_on`` boots it as at the start.
+
+Its allocation can be taken from outside (``allocator``: an outside controller, docs/live.md):
+given the controller and what each child is counted at, the children's limits, or None to
+send none this period (the outside controller is lost: the children keep their last limits).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Awaitable, Callable, Sequence
 
 from devices.algorithms import allocate
 from devices.messages import AggregateReport, Limit, decode_payload
@@ -58,6 +62,9 @@ class AreaController(Node):
         self.uplink: Callable[[bytes], float] | None = None
         self.allocations = 0
         self.powered = True
+        self.allocator: (
+            Callable[[AreaController, list[float]], Awaitable[list[float] | None]] | None
+        ) = None
         self._boot(0)
 
     def _boot(self, period: int) -> None:
@@ -97,12 +104,17 @@ class AreaController(Node):
             await wait_until(self.offset_s + self.period * self.period_s)
             if self.supply is not None:
                 self.limit_w = self.supply(self.loop.time())
-            limits = allocate([self.counted_w(c) for c in self.children], self.limit_w)
-            for child, limit in zip(self.children, limits, strict=True):
-                message = Limit.of(child, self.period & 0xFF, self.period, limit)
-                self.sent[child] = message.limit
-                self.downlinks[child](message.encode())
-            self.allocations += 1
+            counted = [self.counted_w(c) for c in self.children]
+            if self.allocator is None:
+                limits: list[float] | None = allocate(counted, self.limit_w)
+            else:
+                limits = await self.allocator(self, counted)
+            if limits is not None:
+                for child, limit in zip(self.children, limits, strict=True):
+                    message = Limit.of(child, self.period & 0xFF, self.period, limit)
+                    self.sent[child] = message.limit
+                    self.downlinks[child](message.encode())
+                self.allocations += 1
             if self.uplink is not None:
                 report = AggregateReport(
                     self.index,
