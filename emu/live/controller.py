@@ -163,7 +163,9 @@ class ExternalControllers:
                     max_msg_size=1 << 20,
                 )  # fmt: skip
             except (aiohttp.ClientError, OSError, TimeoutError) as error:
-                raise OSError(f"cannot reach the controller of {name} at {link.url}: {error}")
+                raise OSError(
+                    f"cannot reach the controller of {name} at {link.url}: {error}"
+                ) from None
             node = nodes[name]
             await link.ws.send_json(
                 {
