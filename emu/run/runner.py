@@ -263,9 +263,18 @@ class _Run:
             self.supply,
             self._record,
         )
-        for attachment in self.attachments:
-            attachment.attach(parts)
-            self.attached.append(attachment)
+        try:
+            for attachment in self.attachments:
+                attachment.attach(parts)
+                self.attached.append(attachment)
+        except BaseException:  # refused (emu.run.attach.AttachError): the run never starts
+            self._detach()
+            self.local.finish()  # the firmware stopped, the loops closed
+            if self.upper is not None:
+                self.upper.close()
+                self.upper = None
+            self.results.clear((".shards",))
+            raise
 
     def _tick(self, step_s: float) -> None:
         """A paced run's snapshots, on its loop: the operator's actions, then the state."""
