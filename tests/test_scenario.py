@@ -604,6 +604,18 @@ def test_missing_field_points_at_the_list_item(tmp_path):
             "topology.clusters",
             "2500 clusters: the address plan has room for 2048",
         ),
+        # the OpenADR VEN (docs/live.md)
+        ("openadr:\n  vtn_url: ftp://x\n", 2, "openadr.vtn_url", "should match pattern"),
+        ("openadr:\n  vtn_url: http://\n", 2, "openadr.vtn_url", "should match pattern"),
+        ('openadr:\n  ven_name: "a b"\n', 2, "openadr.ven_name", "should match pattern"),
+        ("openadr:\n  report_period_s: 0\n", 2, "openadr.report_period_s", "greater than 0"),
+        (
+            "openadr:\n  simple_levels: [1, 0.9, 1.5, 0.7]\n",
+            2,
+            "openadr.simple_levels.2",
+            "less than or equal to 1",
+        ),
+        ("openadr:\n  vtn: x\n", 2, "openadr.vtn", "did you mean 'vtn_url'"),
     ],
 )
 def test_impossible_values(tmp_path, text, line, path, message):

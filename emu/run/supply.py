@@ -10,32 +10,52 @@ from emu.scenario import Scenario
 
 
 class SupplyPlan:
-    """``total_w(t)``: the scenario's supply until the operator's first step, then the
-    operator's last step at or before ``t``."""
+    """``total_w(t)``: the scenario's supply until the first step from outside (an operator's,
+    a utility's event), then the last step at or before ``t``; a step may hand the supply back
+    to the scenario (`release`)."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        self.steps: list[tuple[float, float]] = []  # (t_s, total_w), in time order
+        # (t_s, total_w or None: the scenario's again), in time order
+        self.steps: list[tuple[float, float | None]] = []
         # the houses' supply, or a building's threshold (emu.build.top_supply)
         self._scenario_supply = top_supply(scenario)
+
+    def _step_at(self, t: float) -> tuple[float, float | None] | None:
+        return next(((s, w) for s, w in reversed(self.steps) if s <= t), None)
 
     def total_w(self, t: float) -> float:
         steps = self.steps
         if not steps or t < steps[0][0]:
             return self._scenario_supply(t)
-        return next(w for s, w in reversed(steps) if s <= t)
+        w = next(w for s, w in reversed(steps) if s <= t)
+        return self._scenario_supply(t) if w is None else w
+
+    def scenario_w(self, t: float) -> float:
+        """The scenario's own supply at ``t``, whatever the steps from outside."""
+        return self._scenario_supply(t)
 
     def set(self, t: float, total_w: float) -> None:
         """From ``t`` on, the supply is ``total_w`` (an operator's step; time never runs back)."""
         if not total_w > 0:
             raise ValueError(f"a supply limit must be > 0 W, not {total_w!r}")
+        self._append(t, float(total_w))
+
+    def release(self, t: float) -> None:
+        """From ``t`` on, the supply is the scenario's again (a utility's event is over)."""
+        self._append(t, None)
+
+    def _append(self, t: float, total_w: float | None) -> None:
         if self.steps and t < self.steps[-1][0]:
             raise ValueError(f"a supply step at {t!r} s, before the last one")
-        self.steps.append((float(t), float(total_w)))
+        self.steps.append((float(t), total_w))
 
     def change_times(self) -> tuple[float, ...]:
-        """Times after 0 and before the end at which the supply may change."""
-        first = self.steps[0][0] if self.steps else float("inf")
-        scenario = tuple(t for t in self.scenario.supply_change_times() if t < first)
-        own = tuple(t for t, _ in self.steps if 0 < t < self.scenario.duration_s)
-        return scenario + own
+        """Times after 0 and before the end at which the supply may change, in order."""
+        own = {t for t, _ in self.steps if 0 < t < self.scenario.duration_s}
+        scenario = {
+            t
+            for t in self.scenario.supply_change_times()
+            if (step := self._step_at(t)) is None or step[1] is None
+        }
+        return tuple(sorted(own | scenario))

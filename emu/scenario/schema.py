@@ -34,6 +34,7 @@ from emu.scenario.attackers import Attacker, attacker_problems
 from emu.scenario.base import tag_of
 from emu.scenario.building import Building
 from emu.scenario.faults import FailSafe, Fault, fault_problems
+from emu.scenario.openadr import OpenAdr
 from emu.scenario.security import Security
 from radio.mac import DATA_HEADER_OCTETS
 from radio.sun_fsk import PhyConfig, ppdu_bits
@@ -590,6 +591,9 @@ class Scenario(_Model):
     attackers: tuple[Attacker, ...] = Field((), description="Attackers' radios (ours).")
     faults: tuple[Fault, ...] = Field((), description="Timed failures (ours).")
     failsafe: FailSafe = Field(default_factory=FailSafe, description="Fail-safes (ours).")
+    openadr: OpenAdr = Field(
+        default_factory=OpenAdr, description="The top controller as an OpenADR 2.0b VEN (ours)."
+    )
 
     @model_validator(mode="after")
     def _attackers_and_faults_fit(self) -> Scenario:

@@ -1,0 +1,321 @@
+"""The top controller as an OpenADR 2.0b VEN (openleadr; the optional extra ``openadr``).
+
+With ``openadr.vtn_url`` in the scenario, a paced run's VEN registers with that VTN (a clear
+error, and no run, if it cannot), polls it for events, and sends the consumption of the whole
+network back as TELEMETRY_USAGE reports (``powerReal``, W, every ``report_period_s``). An
+event's signal becomes the top controller's supply limit through the run's `SupplyPlan`, so
+the top reads it at its next allocation, as it reads an operator's (`limit_from_signal`):
+
+| signal name, type | the supply limit while the interval is active |
+|---|---|
+| LOAD_DISPATCH, setpoint | the payload, W |
+| LOAD_DISPATCH, delta | the scenario's supply + the payload, W (negative: less) |
+| LOAD_DISPATCH, multiplier | the scenario's supply x the payload |
+| LOAD_CONTROL, x-loadControlCapacity | the scenario's supply x the payload (a fraction, 0..1] |
+| LOAD_CONTROL, x-loadControlSetpoint | the payload, W |
+| SIMPLE, level | the scenario's supply x ``openadr.simple_levels[level]`` (levels 0..3) |
+
+Others (prices, bids) are opted out of. Where several events are active, the lowest limit
+holds; when none is, the scenario's supply again.
+
+Time: openleadr lives on the wall clock, and so do its events. A paced run's emulated time
+runs ``speed`` times the wall clock, so an interval applies from the emulated instant the
+wall clock reaches its start until the one it reaches its end: at ``--speed 1`` the two
+agree; at ``--speed X`` an interval of D wall seconds lasts X D emulated seconds. A
+virtual-time run has no wall clock to follow and refuses a VTN. The VEN learns of an event at
+its next poll (the VTN's requested poll period), and the top applies it at its next
+allocation: the emulated limit follows an event within a poll period plus a control period.
+
+A VTN that stops answering later is survived: the events already received hold as they were
+(and end when their intervals end); ``openadr`` events record the outage and the recovery.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+from emu.live.threads import ServerThread
+from emu.run.attach import Attached, AttachError
+from emu.run.watch import Event
+from emu.scenario.openadr import OpenAdr
+
+REGISTER_TIMEOUT_S = 15.0
+TICK_S = 0.2  # wall seconds between two looks at the events' intervals
+
+
+def limit_from_signal(
+    name: str, kind: str, payload: Any, scenario_w: float, simple_levels: tuple[float, ...]
+) -> float | None:
+    """The supply limit an event's signal asks for (W), or None for a signal we do not act
+    on or a payload that makes no limit (not a finite number, or a limit <= 0)."""
+    if isinstance(payload, bool) or not isinstance(payload, int | float):
+        return None
+    value = float(payload)
+    if not math.isfinite(value):
+        return None
+    name = name.upper()
+    limit: float | None = None
+    if name == "LOAD_DISPATCH":
+        limit = {
+            "setpoint": value,
+            "delta": scenario_w + value,
+            "multiplier": scenario_w * value,
+        }.get(kind)
+    elif name == "LOAD_CONTROL":
+        if kind == "x-loadControlCapacity" and 0 < value <= 1:
+            limit = scenario_w * value
+        elif kind == "x-loadControlSetpoint":
+            limit = value
+    elif name == "SIMPLE" and kind == "level" and value in (0, 1, 2, 3):
+        limit = scenario_w * simple_levels[int(value)]
+    if limit is None or not math.isfinite(limit) or limit <= 0:
+        return None
+    return limit
+
+
+@dataclass(frozen=True)
+class Interval:
+    """One interval of an event's signal, on the wall clock, and the limit it asks for
+    (None: the scenario's supply times what the signal says, computed when it applies)."""
+
+    event_id: str
+    start: datetime
+    end: datetime
+    name: str
+    kind: str
+    payload: Any
+
+
+def intervals_of(event: dict[str, Any]) -> list[Interval]:
+    """The intervals of an openleadr event (a dict), or none if it was cancelled."""
+    descriptor = event.get("event_descriptor", {})
+    if descriptor.get("event_status") in ("cancelled", "completed"):
+        return []
+    out = []
+    for signal in event.get("event_signals", []):
+        for interval in signal.get("intervals", []):
+            start = interval["dtstart"]
+            duration = interval.get("duration") or timedelta(0)
+            out.append(
+                Interval(
+                    descriptor.get("event_id", "?"),
+                    start,
+                    start + duration,
+                    signal.get("signal_name", ""),
+                    signal.get("signal_type", ""),
+                    interval.get("signal_payload"),
+                )
+            )
+    return out
+
+
+def active_limit(
+    intervals: list[Interval], now: datetime, scenario_w: float, simple_levels: tuple[float, ...]
+) -> tuple[float | None, list[str]]:
+    """The lowest limit the intervals active at ``now`` ask for (None: none is active), and
+    the events it comes from."""
+    best: float | None = None
+    source: list[str] = []
+    for i in intervals:
+        if not i.start <= now < i.end:
+            continue
+        w = limit_from_signal(i.name, i.kind, i.payload, scenario_w, simple_levels)
+        if w is None:
+            continue
+        if best is None or w < best:
+            best, source = w, [i.event_id]
+    return best, source
+
+
+class OpenAdrVen:
+    """An attachment: the run's top controller takes its supply from a VTN's events."""
+
+    def __init__(self, settings: OpenAdr, announce: Callable[[str], None] | None = None) -> None:
+        if settings.vtn_url is None:
+            raise ValueError("no openadr.vtn_url: no VEN")
+        self.settings = settings
+        self.announce = announce
+        self.thread = ServerThread(name="emu-ven")  # a loop for openleadr, serving nothing
+        self.client: Any = None
+        self.events: dict[str, list[Interval]] = {}  # by event id (on the VEN's loop)
+        self.telemetry_w = 0.0  # the consumption now (written on the run's thread)
+        self.reports_sent = 0
+        self.applied: float | None = None  # the limit in force from the VTN (None: none)
+        self.reachable = True
+        self.run: Attached | None = None
+        self._ticker: asyncio.Task | None = None
+
+    # -- the attachment -------------------------------------------------------------------
+
+    def attach(self, run: Attached) -> None:
+        if run.loop is None or run.world is None:
+            raise AttachError(
+                "openadr: the VEN follows a VTN's wall-clock events, so it needs a paced run "
+                "(emu run --live, or --speed X)"
+            )
+        try:
+            import openleadr  # noqa: F401
+        except ImportError:
+            raise AttachError(
+                "openadr: the VEN needs openleadr: pip install -e '.[openadr]'"
+            ) from None
+        for name in ("openleadr", "apscheduler"):  # we report what matters (events)
+            logging.getLogger(name).setLevel(logging.CRITICAL)
+        self.run = run
+        self._meter(run)
+        self.thread.start(lambda: [])
+        try:
+            self.thread.call(self._register()).result(REGISTER_TIMEOUT_S + 5)
+        except Exception as error:  # noqa: BLE001 - any failure: the run does not start
+            self.detach()
+            raise AttachError(f"openadr: {error}") from None
+        if self.announce is not None:
+            self.announce(
+                f"openadr: VEN {self.client.ven_id!r} registered with {self.settings.vtn_url} "
+                f"(polls every {self.client.poll_frequency.total_seconds():g} s)"
+            )
+
+    def _meter(self, run: Attached) -> None:
+        """The consumption of the whole network, read every emulated second on the run's loop
+        (the telemetry reports read the last value)."""
+        loop, recorder = run.loop, run.world.recorder  # type: ignore[union-attr]
+        assert loop is not None
+
+        def read(k: int) -> None:
+            self.telemetry_w = sum(recorder.clusters[c].consumed_w for c in recorder.own)
+            loop.call_at(k + 1.0, read, k + 1)
+
+        loop.call_soon(read, int(loop.time()))
+
+    async def _register(self) -> None:
+        from openleadr import OpenADRClient
+
+        ven = self
+
+        class Client(OpenADRClient):
+            async def poll(self):  # every poll: is the VTN there?
+                answer = await super().poll()
+                ven._reachable(answer is not None and answer[0] is not None)
+                return answer
+
+        settings = self.settings
+        client = Client(ven_name=settings.ven_name, vtn_url=settings.vtn_url)
+        client.add_handler("on_event", self._on_event)
+        client.add_handler("on_update_event", self._on_event)
+        client.add_report(
+            callback=self._report,
+            resource_id="top",
+            measurement="REAL_POWER",
+            unit="W",
+            sampling_rate=timedelta(seconds=settings.report_period_s),
+            power_hertz=50,
+            power_voltage=100,
+        )
+        self.client = client
+        await asyncio.wait_for(client.run(), REGISTER_TIMEOUT_S)
+        if not client.registration_id:
+            with contextlib.suppress(Exception):
+                await client.stop()
+            raise ConnectionError(
+                f"the VTN at {settings.vtn_url} did not register VEN {settings.ven_name!r} "
+                "(is it running, and is that its URL?)"
+            )
+        self._ticker = asyncio.ensure_future(self._tick())
+
+    # -- on the VEN's loop ----------------------------------------------------------------
+
+    def _report(self) -> float:
+        self.reports_sent += 1
+        return round(self.telemetry_w, 1)
+
+    async def _on_event(self, event: dict[str, Any]) -> str:
+        intervals = intervals_of(event)
+        scenario_w = 1.0  # (only whether the signal makes a limit matters here)
+        acted = [
+            i
+            for i in intervals
+            if limit_from_signal(i.name, i.kind, i.payload, scenario_w, (1.0,) * 4) is not None
+        ]
+        event_id = event.get("event_descriptor", {}).get("event_id", "?")
+        self.events[event_id] = acted
+        return "optIn" if acted or not intervals else "optOut"
+
+    def _reachable(self, ok: bool) -> None:
+        if ok == self.reachable:
+            return
+        self.reachable = ok
+        text = (
+            "openadr: the VTN answers again"
+            if ok
+            else "openadr: the VTN does not answer; the events received hold"
+        )
+        self._hand(lambda t: Event(t, "openadr", text, {"reachable": ok}))
+
+    async def _tick(self) -> None:
+        assert self.run is not None
+        supply = self.run.supply
+        levels = self.settings.simple_levels
+        while True:
+            intervals = [i for found in self.events.values() for i in found]
+            # (the run's time, read across threads: the supply is a pure function of it)
+            scenario_w = supply.scenario_w(self.run.loop.time())  # type: ignore[union-attr]
+            limit, source = active_limit(intervals, datetime.now(UTC), scenario_w, levels)
+            if limit != self.applied:
+                self.applied = limit
+                self._hand_limit(limit, source)
+            await asyncio.sleep(TICK_S)
+
+    def _hand_limit(self, limit: float | None, source: list[str]) -> None:
+        run = self.run
+        assert run is not None
+
+        def apply(t: float) -> Event:
+            if limit is None:
+                run.supply.release(t)
+                return Event(t, "openadr", "openadr: no event active: the scenario's supply",
+                             {"limit_w": None, "events": []})  # fmt: skip
+            run.supply.set(t, limit)
+            return Event(
+                t,
+                "openadr",
+                f"openadr: event {', '.join(source)}: supply {limit / 1e3:.1f} kW",
+                {"limit_w": limit, "events": source, "wall": time.time()},
+            )
+
+        self._hand(apply)
+
+    def _hand(self, make: Callable[[float], Event]) -> None:
+        """Onto the run's loop: done at the emulated instant it arrives, and recorded."""
+        run = self.run
+        assert run is not None and run.loop is not None
+        loop = run.loop
+
+        def on_run() -> None:
+            run.record(make(loop.time()))
+
+        with contextlib.suppress(RuntimeError):  # the run's loop is closed: it is over
+            loop.call_soon_threadsafe(on_run)
+
+    # -- the end --------------------------------------------------------------------------
+
+    def detach(self) -> None:
+        if self.thread.thread.is_alive():
+            try:
+                self.thread.call(self._stop()).result(10)
+            finally:
+                self.thread.stop(linger_s=0.0)
+
+    async def _stop(self) -> None:
+        if self._ticker is not None:
+            self._ticker.cancel()
+        if self.client is not None and self.client.client_session is not None:
+            with contextlib.suppress(Exception):  # (the VTN may be gone already)
+                await self.client.stop()
