@@ -6,6 +6,7 @@ import click
 
 from emu import __version__
 from emu.cli.frame import frame
+from emu.cli.live import vtn
 from emu.cli.radio import radio
 from emu.cli.run import collate, run, validate
 from emu.cli.study import figures, reproduce, sweep
@@ -23,5 +24,7 @@ def main() -> None:
     """
 
 
-for command in (validate, run, collate, view, frame, radio, trace, sweep, figures, reproduce):
+for command in (
+    validate, run, collate, view, vtn, frame, radio, trace, sweep, figures, reproduce,
+):  # fmt: skip
     main.add_command(command)

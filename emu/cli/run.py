@@ -172,6 +172,10 @@ def _attachments(loaded, live: bool, host: str, base_port: int, controllers: tup
         attachments.append(
             LiveSwitches(host, base_port, announce=lambda line: click.echo(line, err=True))
         )
+    if loaded.openadr.vtn_url is not None:
+        from emu.live.openadr import OpenAdrVen
+
+        attachments.append(OpenAdrVen(loaded.openadr, lambda line: click.echo(line, err=True)))
     if controllers:
         from emu.live.controller import ExternalControllers, parse_controllers
 

@@ -37,6 +37,7 @@ import contextlib
 import logging
 import math
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
@@ -49,6 +50,16 @@ from emu.scenario.openadr import OpenAdr
 
 REGISTER_TIMEOUT_S = 15.0
 TICK_S = 0.2  # wall seconds between two looks at the events' intervals
+
+
+def import_openleadr():
+    """openleadr, imported without the deprecation warnings of its XML-signature library
+    (signxml's DSA); ImportError without the ``openadr`` extra."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.filterwarnings("ignore", message=".*DSA.*")
+        import openleadr
+    return openleadr
 
 
 def limit_from_signal(
@@ -162,7 +173,7 @@ class OpenAdrVen:
                 "(emu run --live, or --speed X)"
             )
         try:
-            import openleadr  # noqa: F401
+            import_openleadr()
         except ImportError:
             raise AttachError(
                 "openadr: the VEN needs openleadr: pip install -e '.[openadr]'"
@@ -196,8 +207,7 @@ class OpenAdrVen:
         loop.call_soon(read, int(loop.time()))
 
     async def _register(self) -> None:
-        from openleadr import OpenADRClient
-
+        OpenADRClient = import_openleadr().OpenADRClient  # noqa: N806 - the class
         ven = self
 
         class Client(OpenADRClient):

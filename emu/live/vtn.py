@@ -94,9 +94,9 @@ class Vtn:
         return self.url
 
     def _make(self) -> Any:
-        from openleadr import OpenADRServer
+        from emu.live.openadr import import_openleadr
 
-        server = OpenADRServer(
+        server = import_openleadr().OpenADRServer(
             vtn_id="DR-EMU-VTN",
             http_host=self.host,
             http_port=self.port,
