@@ -67,6 +67,8 @@ class LiveSwitches:
             json.dumps({"host": self.host, "devices": self.devices}, indent=1) + "\n"
         )
         if self.announce is not None:
+            if not self.devices:
+                self.announce("--live: no switches to serve (the scenario has no building)")
             for d in self.devices:
                 self.announce(f"switch {d['name']} ({d['lab']}, room {d['room']}): {d['url']}")
 

@@ -1,0 +1,130 @@
+"""What `emu run --live` costs at speed 1 (docs/live.md): the CPU time of the emulator's
+process, per wall second, for a paced building run
+
+  - plain (`--speed 1`),
+  - live (`--live`: every switch on HTTP, nobody asking),
+  - live with CLIENTS outside clients each polling every switch once a second
+    (`GET /rpc/Shelly.GetStatus`, as a home-automation hub does),
+
+each its own process, in turns, REPEATS times. The clients run in this process, so they are
+not counted in the emulator's CPU; the answers they got and their latency are printed.
+
+    .venv/bin/python tools/bench_live.py --duration 120 --clients 10 --repeats 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "scenarios" / "green_building_peak.yaml"
+
+
+def _emu(out: Path, duration: float, live: bool) -> subprocess.Popen:
+    command = [sys.executable, "-m", "emu.cli", "run", str(SCENARIO), "--duration", str(duration),
+               "--speed", "1", "--out", str(out)]  # fmt: skip
+    if live:
+        command += ["--live", "--base-port", "0"]
+    return subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+
+
+def _wait(process: subprocess.Popen) -> tuple[float, float]:
+    """Wait for the process; its (CPU seconds, wall seconds from now)."""
+    t0 = time.monotonic()
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    return usage.ru_utime + usage.ru_stime, time.monotonic() - t0
+
+
+async def _poll(urls: list[str], clients: int, until: float) -> tuple[int, int, list[float]]:
+    """Each client GETs every switch's status once a second until ``until`` (monotonic)."""
+    from aiohttp import ClientSession, ClientTimeout
+
+    ok = failed = 0
+    latencies: list[float] = []
+
+    async def client(session: ClientSession, k: int) -> None:
+        nonlocal ok, failed
+        tick = time.monotonic() + k / clients  # the clients spread over the second
+        while tick < until:
+            await asyncio.sleep(max(0.0, tick - time.monotonic()))
+            for url in urls:
+                t = time.monotonic()
+                try:
+                    async with session.get(url + "rpc/Shelly.GetStatus") as r:
+                        await r.read()
+                        ok += r.status == 200
+                        failed += r.status != 200
+                except Exception:  # noqa: BLE001 - counted: the run may end meanwhile
+                    failed += 1
+                latencies.append(time.monotonic() - t)
+            tick += 1.0
+
+    async with ClientSession(timeout=ClientTimeout(total=5)) as session:
+        await asyncio.gather(*(client(session, k) for k in range(clients)))
+    return ok, failed, latencies
+
+
+def _urls(process: subprocess.Popen, count: int) -> list[str]:
+    urls = []
+    assert process.stderr is not None
+    while len(urls) < count:
+        line = process.stderr.readline()
+        if not line:
+            raise RuntimeError("the run ended before it served its switches")
+        found = re.search(r"(http://127\.0\.0\.1:\d+/)", line)
+        if found:
+            urls.append(found.group(1))
+    return urls
+
+
+def one(kind: str, duration: float, clients: int, directory: Path) -> dict:
+    out = directory / kind
+    process = _emu(out, duration, live=kind != "plain")
+    polled = None
+    if kind == "clients":
+        switches = 24  # the default building's
+        urls = _urls(process, switches)
+        until = time.monotonic() + duration - 2.0
+        ok, failed, lat = asyncio.run(_poll(urls, clients, until))
+        lat.sort()
+        polled = {
+            "answered": ok,
+            "failed": failed,
+            "per_s": round(ok / (duration - 2.0), 1),
+            "latency_ms_median": round(1e3 * lat[len(lat) // 2], 2) if lat else None,
+            "latency_ms_p99": round(1e3 * lat[int(len(lat) * 0.99)], 2) if lat else None,
+        }
+    elif process.stderr is not None:
+        process.stderr.read()
+    cpu_s, _ = _wait(process)
+    summary = json.loads((out / "summary.json").read_text())
+    wall = summary["wall_s"]
+    return {"kind": kind, "cpu_s": round(cpu_s, 2), "wall_s": wall,
+            "cpu_per_wall": round(cpu_s / wall, 4), "polled": polled}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=120.0, help="emulated (= wall) s")
+    parser.add_argument("--clients", type=int, default=10)
+    parser.add_argument("--repeats", type=int, default=2)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
+        for r in range(args.repeats):
+            for kind in ("plain", "live", "clients"):
+                result = one(kind, args.duration, args.clients, Path(tmp) / str(r))
+                print(json.dumps({"repeat": r, **result}), flush=True)
+
+
+if __name__ == "__main__":
+    main()
