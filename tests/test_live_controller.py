@@ -231,3 +231,20 @@ def _same_bytes(a: Path, b: Path) -> None:
             assert sa == sb
         else:
             assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+@pytest.mark.slow
+def test_an_outside_controller_in_a_paced_run_answers_in_real_time(tmp_path):
+    scenario = scenario_from_dict({**TWO_LAYERS, "duration_s": 30.0})
+    fake = ScriptedController(good=10**9, then="die")
+    try:
+        external = ExternalControllers({"area/1/0": fake.url})
+        outcome = run_scenario(scenario, tmp_path / "p", speed=10.0, attachments=[external])
+    finally:
+        fake.server.stop(linger_s=0.0)
+    assert outcome.summary["emulated_s"] == 30.0
+    assert fake.answered >= 20 and external.links["area/1/0"].lost is None
+    assert not (tmp_path / "p" / "events.jsonl").exists()  # nothing went wrong
+    power = read_table(tmp_path / "p" / "power").to_pandas()
+    sums = power[(power["cluster"] >= 0) & (power["t_s"] >= 5)].groupby("t_s")["limit_w"].sum()
+    assert (abs(sums - 120 * 1080.0) < 4.0).all()  # the supply, shared out

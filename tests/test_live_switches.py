@@ -355,3 +355,32 @@ async def test_a_live_building_run_is_driven_by_http_and_aioshelly(tmp_path):
     after = far[far["t_s"] > off_at + 5.5]["power_w"]
     assert len(before) and len(after)
     assert set(before) == {250} and set(after) == {0}
+
+
+def test_a_port_in_use_stops_the_run_before_it_starts(tmp_path):
+    from emu.run.attach import AttachError
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        switches = LiveSwitches("127.0.0.1", port)
+        with pytest.raises(
+            AttachError, match=f"cannot serve the switches on 127.0.0.1, ports {port}"
+        ):
+            run_scenario(
+                scenario_from_dict({**BUILDING, "duration_s": 5.0}), tmp_path / "r",
+                speed=1.0, attachments=[switches],
+            )  # fmt: skip
+    assert not (tmp_path / "r" / "summary.json").exists()
+    assert not (tmp_path / "r" / ".shards").exists()
+
+
+def test_switches_need_a_paced_run(tmp_path):
+    from emu.run.attach import AttachError
+
+    with pytest.raises(AttachError, match="only in a paced run"):
+        run_scenario(
+            scenario_from_dict({**BUILDING, "duration_s": 5.0}), tmp_path / "r",
+            attachments=[LiveSwitches("127.0.0.1", 0)],
+        )  # fmt: skip

@@ -132,8 +132,8 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
             return web.json_response(
                 {"code": error.status, "message": error.reason}, status=error.status
             )
-        except RunEnded:
-            return _error_body(UNAVAILABLE, "the run has ended")
+        except RunEnded as error:
+            return _error_body(UNAVAILABLE, str(error) or "the run has ended")
         except Exception:  # noqa: BLE001 - a bug: logged here, a plain 500 for the client
             log.exception("switch %s: %s %s failed", endpoint.identity.name, request.method,
                           request.path)  # fmt: skip

@@ -118,7 +118,9 @@ class LiveSwitches:
             try:
                 return await asyncio.wait_for(asyncio.wrap_future(future), ANSWER_TIMEOUT_S)
             except TimeoutError:
-                raise RunEnded() from None
+                raise RunEnded(
+                    f"the emulation did not answer within {ANSWER_TIMEOUT_S:g} s"
+                ) from None
 
         return call
 
