@@ -37,12 +37,26 @@ def _emu(out: Path, duration: float, live: bool) -> subprocess.Popen:
     return subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
 
 
-def _wait(process: subprocess.Popen) -> tuple[float, float]:
-    """Wait for the process; its (CPU seconds, wall seconds from now)."""
-    t0 = time.monotonic()
+def _cpu_s(pid: int) -> float:
+    """A running process's CPU time so far (user + system), from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait(process: subprocess.Popen) -> float:
+    """Wait for the process; its CPU seconds in all."""
     _, status, usage = os.wait4(process.pid, 0)
     process.returncode = os.waitstatus_to_exitcode(status)
-    return usage.ru_utime + usage.ru_stime, time.monotonic() - t0
+    return usage.ru_utime + usage.ru_stime
+
+
+def _going(process: subprocess.Popen) -> None:
+    """Read the run's stderr up to its first progress line: it is built and going."""
+    assert process.stderr is not None
+    for line in process.stderr:
+        if '"emulated_s"' in line:
+            return
+    raise RuntimeError("the run ended before it went")
 
 
 async def _poll(urls: list[str], clients: int, until: float) -> tuple[int, int, list[float]]:
@@ -88,29 +102,31 @@ def _urls(process: subprocess.Popen, count: int) -> list[str]:
 
 
 def one(kind: str, duration: float, clients: int, directory: Path) -> dict:
+    """One run; its CPU time per wall second from its first progress line (built, going:
+    the start-up is left out) to its end (collation and summary included)."""
     out = directory / kind
     process = _emu(out, duration, live=kind != "plain")
     polled = None
+    urls = _urls(process, 24) if kind != "plain" else []  # the default building's switches
+    _going(process)
+    t0, cpu0 = time.monotonic(), _cpu_s(process.pid)
     if kind == "clients":
-        switches = 24  # the default building's
-        urls = _urls(process, switches)
-        until = time.monotonic() + duration - 2.0
+        until = t0 + duration - 12.0  # (the first progress line comes at 10 s)
         ok, failed, lat = asyncio.run(_poll(urls, clients, until))
         lat.sort()
         polled = {
             "answered": ok,
             "failed": failed,
-            "per_s": round(ok / (duration - 2.0), 1),
+            "per_s": round(ok / (duration - 12.0), 1),
             "latency_ms_median": round(1e3 * lat[len(lat) // 2], 2) if lat else None,
             "latency_ms_p99": round(1e3 * lat[int(len(lat) * 0.99)], 2) if lat else None,
         }
-    elif process.stderr is not None:
-        process.stderr.read()
-    cpu_s, _ = _wait(process)
-    summary = json.loads((out / "summary.json").read_text())
-    wall = summary["wall_s"]
-    return {"kind": kind, "cpu_s": round(cpu_s, 2), "wall_s": wall,
-            "cpu_per_wall": round(cpu_s / wall, 4), "polled": polled}  # fmt: skip
+    assert process.stderr is not None
+    process.stderr.read()
+    cpu_s = _wait(process)
+    wall = time.monotonic() - t0
+    return {"kind": kind, "cpu_s": round(cpu_s, 2), "measured_wall_s": round(wall, 2),
+            "cpu_per_wall": round((cpu_s - cpu0) / wall, 4), "polled": polled}  # fmt: skip
 
 
 def main() -> None:
