@@ -100,7 +100,8 @@ TWO_LAYERS = {
 
 class ScriptedController:
     """An outside controller in a thread: answers ``good`` reports correctly, then does
-    ``then`` ("garbage": a message that is not JSON; "die": drops the connection)."""
+    ``then`` ("garbage": a message that is not JSON; "die": drops the connection; "silent":
+    answers nothing more)."""
 
     def __init__(self, good: int, then: str) -> None:
         self.good, self.then = good, then
@@ -129,8 +130,9 @@ class ScriptedController:
                 if self.then == "die":
                     request.transport.abort()  # as a process that was killed
                     return ws
-                await ws.send_str("garbage, not JSON")
-                continue
+                if self.then == "garbage":
+                    await ws.send_str("garbage, not JSON")
+                continue  # "silent": no answer
             limits = example_allocate([c["counted_w"] for c in m["children"]], m["limit_w"])
             await ws.send_json({"type": "limits", "period": m["period"], "limits_w": limits})
             self.answered += 1
@@ -142,12 +144,12 @@ def _events(out: Path) -> list[dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("then", ["garbage", "die"])
+@pytest.mark.parametrize("then", ["garbage", "die", "silent"])
 def test_a_lost_controller_is_survived_with_the_last_limits_then_the_fail_safe(tmp_path, then):
     scenario = scenario_from_dict(TWO_LAYERS)
     fake = ScriptedController(good=5, then=then)
     try:
-        external = ExternalControllers({"area/1/0": fake.url}, answer_timeout_s=5.0)
+        external = ExternalControllers({"area/1/0": fake.url}, answer_timeout_s=1.0)
         out = tmp_path / then
         outcome = run_scenario(scenario, out, attachments=[external], workers=1)
     finally:
@@ -159,6 +161,9 @@ def test_a_lost_controller_is_survived_with_the_last_limits_then_the_fail_safe(t
     if then == "garbage":
         assert event["data"]["reason"] == "garbage: not JSON"
         assert fake.closed == (1008, "not JSON")  # closed with the reason
+    elif then == "silent":
+        assert event["data"]["reason"] == "no answer within 1 s"
+        assert fake.closed == (1008, "no answer in time")
     else:
         assert "closed the connection" in event["data"]["reason"]
     lost_at = event["t_s"]
