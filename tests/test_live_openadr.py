@@ -155,7 +155,9 @@ def test_the_limit_follows_a_vtn_event_and_telemetry_reaches_it(tmp_path):
     poll_s, speed = 1.0, 1.0
     vtn = Vtn(VtnFile(poll_s=poll_s), port=0)
     url = vtn.start()
-    scenario = scenario_from_dict({**HOUSES, "openadr": {"vtn_url": url, "report_period_s": 1.0}})
+    scenario = scenario_from_dict(
+        {**HOUSES, "duration_s": 25.0, "openadr": {"vtn_url": url, "report_period_s": 1.0}}
+    )
     ven = OpenAdrVen(scenario.openadr)
     started, at_3, at_12 = threading.Event(), threading.Event(), threading.Event()
     attach = ven.attach

@@ -50,12 +50,13 @@ def _wait(process: subprocess.Popen) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _going(process: subprocess.Popen) -> None:
-    """Read the run's stderr up to its first progress line: it is built and going."""
+def _going(process: subprocess.Popen) -> float:
+    """Read the run's stderr up to its first progress line (it is built and going); the
+    emulated time it gives."""
     assert process.stderr is not None
     for line in process.stderr:
         if '"emulated_s"' in line:
-            return
+            return float(json.loads(line)["emulated_s"])
     raise RuntimeError("the run ended before it went")
 
 
@@ -108,16 +109,17 @@ def one(kind: str, duration: float, clients: int, directory: Path) -> dict:
     process = _emu(out, duration, live=kind != "plain")
     polled = None
     urls = _urls(process, 24) if kind != "plain" else []  # the default building's switches
-    _going(process)
+    reached = _going(process)
     t0, cpu0 = time.monotonic(), _cpu_s(process.pid)
     if kind == "clients":
-        until = t0 + duration - 12.0  # (the first progress line comes at 10 s)
+        polling_s = duration - reached - 2.0  # (at speed 1: until 2 s before the end)
+        until = t0 + polling_s
         ok, failed, lat = asyncio.run(_poll(urls, clients, until))
         lat.sort()
         polled = {
             "answered": ok,
             "failed": failed,
-            "per_s": round(ok / (duration - 12.0), 1),
+            "per_s": round(ok / polling_s, 1),
             "latency_ms_median": round(1e3 * lat[len(lat) // 2], 2) if lat else None,
             "latency_ms_p99": round(1e3 * lat[int(len(lat) * 0.99)], 2) if lat else None,
         }
