@@ -71,6 +71,18 @@ def test_distribution_stats():
 # --- every plot from synthetic data ----------------------------------------------------------------
 
 
+def test_the_same_figure_is_the_same_bytes(tmp_path):
+    import matplotlib.pyplot as plt
+
+    written = []
+    for name in ("a", "b"):
+        fig, ax = plt.subplots()
+        ax.plot([0, 1, 2], [1, 3, 2], marker="o")
+        written.append(F.save_figure(fig, tmp_path / name))
+    for first, second in zip(*written, strict=True):
+        assert first.read_bytes() == second.read_bytes(), first.suffix
+
+
 def test_every_plot_draws_png_and_svg(tmp_path):
     s = scenario_from_dict({})
     thr = {

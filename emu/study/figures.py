@@ -45,8 +45,10 @@ def save_figure(fig, path: Path) -> list[Path]:
     targets = [path] if path.suffix else [path.with_suffix(s) for s in FORMATS]
     for target in targets:
         # No software tag or date: the same data give the same bytes.
+        # SVG element ids are hashes salted at random unless svg.hashsalt is set.
         metadata = {"Software": None} if target.suffix == ".png" else {"Date": None}
-        fig.savefig(target, dpi=120, metadata=metadata)
+        with plt.rc_context({"svg.hashsalt": "dr-emu"}):
+            fig.savefig(target, dpi=120, metadata=metadata)
     plt.close(fig)
     return targets
 
