@@ -44,6 +44,14 @@ class Claim:
         return "holds" if self.holds else "does not hold"
 
 
+_AS_VERB = {  # a verdict in a sentence about the same claim
+    "holds": "holds",
+    "does not hold": "does not hold either",
+    "within noise": "is within noise",
+    "no data": "has no data",
+}
+
+
 def _ranked_correlation(x: Sequence[float], y: Sequence[float]) -> float:
     """Spearman's rank correlation (no ties expected here)."""
     if len(x) < 2:
@@ -822,7 +830,19 @@ def write_report(
             else c
             for c in claims
         ]
-    shed_lines, _ = shed_order_variants(every, rows, hp)
+    shed_lines, shed_claims = shed_order_variants(every, rows, hp)
+    by_house = {(c.key.split()[0], c.semantics): c for c in shed_claims}
+    claims = [  # the house order's measurement joins (g1) and (g2) where they fail
+        replace(
+            c,
+            why=f"{c.why}. With `topology.shed_order: house` (Variants) it "
+            f"{_AS_VERB[by_house[c.key, c.semantics].verdict]}: "
+            f"{by_house[c.key, c.semantics].ours}",
+        )
+        if (c.key, c.semantics) in by_house and c.holds is False
+        else c
+        for c in claims
+    ]
     variants = star_lines + shed_lines
     claims += list(extra_claims)
     docs.mkdir(parents=True, exist_ok=True)
