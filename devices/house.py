@@ -9,6 +9,7 @@ totals exact without ever summing over houses.
 from __future__ import annotations
 
 import asyncio
+from array import array
 from collections.abc import Sequence
 from typing import Protocol
 
@@ -16,7 +17,9 @@ import numpy as np
 
 from devices.appliance import ApplianceSpec, Load
 
-_BLOCK = 32  # exponential draws are made in blocks: one numpy call per 32 switchings
+# Exponential draws are made in blocks: one numpy call per 8 switchings. (The house's stream
+# draws nothing else after its first wishes, so the block size changes no value.)
+_BLOCK = 8
 
 
 class PowerListener(Protocol):
@@ -26,6 +29,13 @@ class PowerListener(Protocol):
 
 class House:
     """Appliance units of one house, switched on and off by their users (Poisson processes)."""
+
+    # A run has one per house (a million in the largest): no per-instance dict.
+    __slots__ = (
+        "index", "listener", "user_overrides", "_rng", "_draws", "_next_draw", "loads",
+        "curtailable", "demanded_bits", "held_bits", "demand_w", "consumed_w", "_loop", "_due",
+        "_next",
+    )  # fmt: skip
 
     def __init__(
         self,
@@ -43,22 +53,26 @@ class House:
         self._rng = rng
         self._draws = np.empty(0)
         self._next_draw = 0
+        units = [(spec, unit) for spec in specs for unit in range(spec.units)]
+        # Each unit starts wanted on with its duty (its stationary probability): one uniform
+        # a unit, in order, drawn at once (the same values as one call each).
+        wishes = rng.random(len(units)).tolist() if units else []
         self.loads: list[Load] = [
-            Load(spec, unit, bool(rng.random() < spec.duty))
-            for spec in specs
-            for unit in range(spec.units)
+            Load(spec, unit, u < spec.duty) for (spec, unit), u in zip(units, wishes, strict=True)
         ]
         # Low-priority loads in the predefined shed order (first listed, first off).
         self.curtailable: list[Load] = [load for load in self.loads if load.curtailable]
-        self._bit = {id(load): 1 << i for i, load in enumerate(self.curtailable)}
+        for i, load in enumerate(self.curtailable):
+            load.bit = 1 << i
         # The curtailable loads' state as bit masks (bit i = i-th in shed order), kept up to
         # date on every change, so that a meter reads them in O(1).
-        self.demanded_bits = sum(self._bit[id(x)] for x in self.curtailable if x.demanded)
+        self.demanded_bits = sum(x.bit for x in self.curtailable if x.demanded)
         self.held_bits = 0
         self.demand_w = sum(load.power_w for load in self.loads if load.demanded)
         self.consumed_w = sum(load.power_w for load in self.loads if load.running)
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._due: list[float] = []  # when each unit next switches (once started)
+        # When each unit next switches (once started): 8 bytes a unit, not a float object.
+        self._due = array("d")
         self._next = 0  # the unit due first
 
     def start(self, loop: asyncio.AbstractEventLoop) -> None:
@@ -68,7 +82,7 @@ class House:
         now = loop.time()
         # One timer per house, for its units' earliest switching, rather than one per unit:
         # the loop's heap is then a fifth as deep (a run has 40k units, 5k houses).
-        self._due = [now + self._holding_time(load) for load in self.loads]
+        self._due = array("d", [now + self._holding_time(load) for load in self.loads])
         self._arm()
 
     def _arm(self) -> None:
@@ -111,9 +125,9 @@ class House:
         load.demanded = not load.demanded
         if load.demanded and load.held and self.user_overrides:
             load.held = False
-            self.held_bits &= ~self._bit[id(load)]
+            self.held_bits &= ~load.bit
         if load.curtailable:
-            self.demanded_bits ^= self._bit[id(load)]
+            self.demanded_bits ^= load.bit
         sign = 1.0 if load.demanded else -1.0
         d_demand = sign * load.power_w
         d_consumed = (load.running - was_running) * load.power_w
@@ -131,7 +145,7 @@ class House:
             return
         was_running = load.running
         load.held = held
-        self.held_bits ^= self._bit[id(load)]
+        self.held_bits ^= load.bit
         d_consumed = (load.running - was_running) * load.power_w
         if d_consumed:
             self.consumed_w += d_consumed

@@ -15,7 +15,8 @@ costs about 1 us and the headline run carries about 1.7 million frames an hour.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from array import array
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any, Protocol
@@ -180,8 +181,10 @@ class ItuP1238:
 
 
 class BlockSampler:
-    """Python floats from ``draw(rng, n)``, ``block`` at a time: ``next()`` costs a list step,
-    not a numpy call. The stream is a pure function of the generator's state."""
+    """Python floats from ``draw(rng, n)``, ``block`` at a time: ``next()`` costs an iterator
+    step, not a numpy call. The block is kept as an ``array('d')`` (8 bytes a value, not a
+    list of float objects: 32), which matters with a radio per house. The stream is a pure
+    function of the generator's state."""
 
     __slots__ = ("_draw", "_rng", "_block", "_it")
 
@@ -194,13 +197,13 @@ class BlockSampler:
         if not isinstance(block, int) or block < 1:
             raise ChannelConfigError(f"block must be a positive int, got {block!r}")
         self._draw, self._rng, self._block = draw, rng, block
-        self._it = iter(())
+        self._it: Iterator[float] = iter(())
 
     def next(self) -> float:
         try:
             return next(self._it)
         except StopIteration:
-            self._it = iter(self._draw(self._rng, self._block).tolist())
+            self._it = iter(array("d", self._draw(self._rng, self._block).tobytes()))
             return next(self._it)
 
     __call__ = next

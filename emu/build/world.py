@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from devices.addresses import pan_scoped
 from devices.appliance import ApplianceSpec, Priority
 from devices.area_controller import AreaController
 from devices.cluster_controller import ClusterController
@@ -134,6 +135,7 @@ def build_medium(
         budget=budget,
         tx_power_dbm=10.0 * math.log10(radio.tx_power_mw),
         link_rng=streams.generator,
+        pan_scoped=pan_scoped(scenario.houses.count),
     )
 
 
@@ -172,10 +174,9 @@ def build_world(
     built = clusters if only is None else [clusters[c] for c in sorted(set(only))]
 
     specs = appliance_specs(scenario)
-    houses = [
-        House(h, specs, streams.generator(f"house/{h}/users"))
-        for h in sorted(h for cluster in built for h in cluster.houses)
-    ]
+    indices = sorted(h for cluster in built for h in cluster.houses)
+    users = streams.parked_many([f"house/{h}/users" for h in indices])
+    houses = [House(h, specs, rng) for h, rng in zip(indices, users, strict=True)]
     house_of = {house.index: house for house in houses}
     limit_per_house = scenario.limit_total_w(0.0) / count
     recorder = PowerRecorder(

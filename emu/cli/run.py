@@ -79,6 +79,12 @@ def validate(scenario: str) -> None:
     help="Replace an upper controller (area/L/I; area/1/0 is the top) by an outside one "
     "over WebSocket at URL (docs/live.md); in a virtual-time run, in lockstep.",
 )
+@click.option(
+    "--scheduler",
+    help="Run the shards on a dask.distributed cluster: local:N (a LocalCluster of N worker "
+    "processes) or a scheduler's address (tcp://host:8786; docs/scale.md). One shard per "
+    "dask worker unless --workers says how many. The results are the same bytes.",
+)
 @serve_options
 def run(
     scenario: str,
@@ -95,6 +101,7 @@ def run(
     live: bool,
     base_port: int,
     controllers: tuple[str, ...],
+    scheduler: str | None = None,
 ) -> None:
     """Run a scenario and write its results directory.
 
@@ -103,10 +110,15 @@ def run(
     """
     from emu.run import default_workers, run_scenario
     from emu.run.attach import AttachError
+    from emu.run.dask_shard import SchedulerError
     from emu.run.stopping import StopNow, exit_status, signal_name
 
     if speed is not None and speed <= 0:
         fail(f"--speed: must be > 0, got {speed}")
+    if scheduler is not None and (speed is not None or dashboard or live or controllers):
+        fail(
+            "--scheduler: a run on dask is neither paced (--speed, --live), nor watched (--dashboard), nor has outside controllers"
+        )
     if live and speed is None:
         speed = 1.0
     loaded = load_scenario_or_fail(
@@ -122,11 +134,14 @@ def run(
                 out_dir,
                 speed=speed,
                 progress=progress,
-                workers=workers or default_workers(loaded),
+                workers=workers or (0 if scheduler else default_workers(loaded)),
                 stop_grace_s=stop_grace,
                 watch=watch,
                 attachments=attachments,
+                scheduler=scheduler,
             )
+    except SchedulerError as error:
+        fail(f"--scheduler: {error}")
     except AttachError as error:
         if server is not None:
             server.stop()
