@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import children_of
 
 from devices.addresses import HOUSE_BASE, MAX_HOUSES, pan_scoped
 from emu.kernel.streams import RandomStreams, _spawn_key
@@ -207,19 +208,6 @@ def test_a_three_layer_run_on_dask_gives_the_local_pools_bytes(tmp_path):
             assert a[name] == b[name], name
 
 
-def _children(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            if ppid == pid:
-                kids.append(int(entry.name))
-    return kids
-
-
 @pytest.mark.slow
 def test_a_killed_dask_worker_is_a_clear_error_naming_shard_and_window(tmp_path):
     pytest.importorskip("dask.distributed")
@@ -246,7 +234,7 @@ def test_a_killed_dask_worker_is_a_clear_error_naming_shard_and_window(tmp_path)
     # resource tracker of multiprocessing beside them.
     workers = [
         p
-        for p in _children(proc.pid)
+        for p in children_of(proc.pid)
         if b"resource_tracker" not in Path(f"/proc/{p}/cmdline").read_bytes()
     ]
     assert len(workers) == 2, workers  # one shard each

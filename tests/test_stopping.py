@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import children_of
 
 from emu.record.results import read_table
 
@@ -83,19 +84,6 @@ def processes_of(out: Path) -> list[int]:
         if str(out).encode() in cmdline and state != "Z":
             found.append(int(entry.name))
     return found
-
-
-def children_of(pid: int) -> list[int]:
-    kids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except OSError:
-                continue
-            if ppid == pid:
-                kids.append(int(entry.name))
-    return kids
 
 
 def readable(out: Path) -> dict[str, int]:
