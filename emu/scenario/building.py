@@ -29,6 +29,7 @@ from pydantic import (
 
 from devices.building.addresses import MAX_LABS, MAX_ROOMS_PER_LAB
 from emu.scenario.base import Section, scenario_error, tagged_union
+from emu.scenario.channel import NoFading, NoShadowing, RayleighFading, RicianFading
 
 WEEKDAYS = ("monday", "tuesday", "wednesday", "thursday", "friday", "saturday", "sunday")
 DAYS = Literal["weekdays", "every_day", "saturday", "sunday"]
@@ -444,23 +445,6 @@ class LogNormalShadowing(_Model):
     sigma_db: float = Field(
         8.0, ge=0, description="Deviation (ours; P.1238's office data: 8-10 dB)."
     )
-
-
-class NoShadowing(_Model):
-    model: Literal["none"] = "none"
-
-
-class RayleighFading(_Model):
-    model: Literal["rayleigh"] = "rayleigh"
-
-
-class RicianFading(_Model):
-    model: Literal["rician"] = "rician"
-    k_factor_db: float = Field(6.0, description="Rician K factor (ours).")
-
-
-class NoFading(_Model):
-    model: Literal["none"] = "none"
 
 
 IndoorPathLoss = tagged_union("model", "itu_p1238", ItuP1238PathLoss, LogDistancePathLoss)

@@ -30,6 +30,7 @@ from devices.messages import MAX_LOADS, largest_payload_octets
 from emu.scenario.attackers import Attacker, attacker_problems
 from emu.scenario.base import Section, scenario_error, tag_of, tagged_union
 from emu.scenario.building import Building
+from emu.scenario.channel import NoFading, NoShadowing, RayleighFading, RicianFading
 from emu.scenario.faults import FailSafe, Fault, fault_problems
 from emu.scenario.openadr import OpenAdr
 from emu.scenario.security import Security
@@ -388,23 +389,6 @@ class FreeSpacePathLoss(_Model):
 class LogNormalShadowing(_Model):
     model: Literal["log_normal"] = "log_normal"
     sigma_db: float = Field(8.0, ge=0, description="Standard deviation (Table I: 8 dB).")
-
-
-class NoShadowing(_Model):
-    model: Literal["none"] = "none"
-
-
-class RayleighFading(_Model):
-    model: Literal["rayleigh"] = "rayleigh"
-
-
-class RicianFading(_Model):
-    model: Literal["rician"] = "rician"
-    k_factor_db: float = Field(6.0, description="Rician K factor (ours).")
-
-
-class NoFading(_Model):
-    model: Literal["none"] = "none"
 
 
 class ThermalNoise(_Model):
