@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import hmac
-import ipaddress
 import json
 import logging
 import math
@@ -27,7 +26,7 @@ from typing import Any, Protocol
 from aiohttp import WSMsgType, web
 
 from emu.live.schema import hello_json
-from emu.live.threads import ServerThread
+from emu.live.threads import ServerThread, is_loopback
 from emu.run.watch import Action
 
 STATIC = Path(__file__).parent / "static"
@@ -69,15 +68,6 @@ async def _errors(request: web.Request, handler):
         return web.json_response({"error": "internal error (see the server's log)"}, status=500)
 
 
-def _loopback(host: str) -> bool:
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
 def make_app(
     sources: list[Source], token: str | None = None, *, loopback_only: bool = True
 ) -> web.Application:
@@ -89,7 +79,7 @@ def make_app(
     async def hosts(request: web.Request, handler):
         if loopback_only:
             host = (request.host or "").rsplit(":", 1)[0].strip("[]")
-            if not _loopback(host):
+            if not is_loopback(host):
                 raise _error(web.HTTPForbidden, f"host {host!r} is not served here")
         return await handler(request)
 
@@ -314,7 +304,7 @@ class DashboardThread:
             bind = getattr(s, "bind", None)
             if bind is not None:
                 bind(self.loop)
-        app = make_app(self.sources, self.token, loopback_only=_loopback(self.host))
+        app = make_app(self.sources, self.token, loopback_only=is_loopback(self.host))
         (self.port,) = self.server.start(lambda: [(app, self.port)])
         return self.url
 
