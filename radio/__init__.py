@@ -1,4 +1,61 @@
 """Everything on or about the air: IEEE 802.15.4 MAC frames, the SUN FSK PHY, channel, medium.
 
 This package knows nothing of power or demand response; it depends only on numpy and asyncio.
+
+Some of its modules may run compiled: the install compiles those that setup.py lists from
+their own source, and an extension module next to its .py takes precedence on import.
+``DREMU_PURE=1`` in the environment makes every module of radio and devices import from its
+.py instead (the same results, tests/test_compiled.py); ``compiled_modules()`` tells which
+path runs (docs/performance.md, "Compiled path").
 """
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Sequence
+from importlib.machinery import (
+    EXTENSION_SUFFIXES,
+    SOURCE_SUFFIXES,
+    FileFinder,
+    ModuleSpec,
+    SourceFileLoader,
+)
+from types import ModuleType
+
+_PACKAGES = ("radio", "devices")  # those whose modules may be compiled
+
+
+def pure_requested() -> bool:
+    """True when ``DREMU_PURE`` asks for pure Python (set, and not "0")."""
+    return os.environ.get("DREMU_PURE", "") not in ("", "0")
+
+
+def compiled_modules() -> list[str]:
+    """The modules of radio and devices imported so far that are extension modules."""
+    return sorted(
+        name
+        for name, module in list(sys.modules.items())
+        if name.partition(".")[0] in _PACKAGES
+        and str(getattr(module, "__file__", "")).endswith(tuple(EXTENSION_SUFFIXES))
+    )
+
+
+class _SourceOnly:
+    """A meta path finder that finds the modules of our packages in their .py files only."""
+
+    @staticmethod
+    def find_spec(
+        fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
+    ) -> ModuleSpec | None:
+        if path is None or fullname.partition(".")[0] not in _PACKAGES:
+            return None
+        for entry in path:
+            spec = FileFinder(entry, (SourceFileLoader, SOURCE_SUFFIXES)).find_spec(fullname)
+            if spec is not None and spec.loader is not None:
+                return spec
+        return None
+
+
+if pure_requested() and _SourceOnly not in sys.meta_path:
+    sys.meta_path.insert(0, _SourceOnly)

@@ -1,0 +1,68 @@
+"""The compiled hot path: Cython compiles some modules from their own .py source at install.
+
+Everything else about the package is in pyproject.toml. ``pip install -e .`` (or ``.[test]``)
+compiles the modules of ``COMPILED`` with Cython in pure-Python mode (the .py is the only
+source; its annotations are the types) and puts each extension module next to its .py, where
+it takes precedence on import. If that cannot be done (no C compiler, a failed build) or
+``DREMU_PURE=1`` is set, the install is pure Python, with one line that says why (shown by
+``pip install -v``). Both paths give the same bytes (tests/test_compiled.py);
+``radio.compiled_modules()`` tells which one runs. docs/performance.md, "Compiled path".
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+# The modules compiled, as paths of their source. Adding one is one line here; its annotations
+# must hold at run time, since compiled code checks them (docs/performance.md).
+COMPILED = [
+    "radio/fec.py",
+    "radio/sun_fsk.py",
+]
+
+
+def _extension(source: str) -> Extension:
+    return Extension(source.removesuffix(".py").replace("/", "."), [source])
+
+
+class OptionalBuildExt(build_ext):
+    """build_ext that falls back to pure Python instead of failing the install."""
+
+    def run(self) -> None:
+        if os.environ.get("DREMU_PURE", "") not in ("", "0"):
+            self._pure("DREMU_PURE is set")
+            return
+        try:
+            from Cython.Build import cythonize
+
+            generated = cythonize(
+                self.extensions,
+                build_dir="build/cython",  # the generated C, out of the source tree
+                compiler_directives={"language_level": 3},
+                quiet=True,
+            )
+            for ext, c_ext in zip(self.extensions, generated, strict=True):
+                ext.sources = c_ext.sources  # setuptools' Extension kept: editable installs need it
+            super().run()
+        except Exception as error:  # any failure to compile means the pure-Python install
+            self._pure(f"{type(error).__name__}: {error}".splitlines()[0])
+            return
+        names = ", ".join(ext.name for ext in self.extensions)
+        print(f"dr-emu: compiled with Cython: {names}", file=sys.stderr)
+
+    def _pure(self, why: str) -> None:
+        print(f"dr-emu: installing pure Python, not compiled ({why})", file=sys.stderr)
+        if self.inplace:  # an editable install: no stale extension module may shadow the .py
+            for ext in self.extensions:
+                Path(self.get_ext_filename(ext.name)).unlink(missing_ok=True)
+
+
+setup(
+    ext_modules=[_extension(source) for source in COMPILED],
+    cmdclass={"build_ext": OptionalBuildExt},
+)

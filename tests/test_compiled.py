@@ -1,0 +1,166 @@
+"""The compiled hot path (setup.py's COMPILED, built by Cython from the same .py) against the
+pure-Python one: the same bytes out of the codec, the same results out of a run, and the
+``DREMU_PURE`` switch that selects the pure path at import (docs/performance.md)."""
+
+import json
+import os
+import subprocess
+import sys
+from importlib.machinery import EXTENSION_SUFFIXES
+from pathlib import Path
+
+import pytest
+
+import radio
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Every PHY mode, every PSDU length class, clean and with bit errors (Viterbi, failures,
+# unaligned SFDs, garbage): a digest of every output and of every error's type and reason.
+CODEC_DIGEST = r"""
+import hashlib, json, sys
+import numpy as np
+import radio
+from radio.errors import DecodeError
+from radio.fcs import append_fcs
+from radio.sun_fsk import PhyConfig, decode_ppdu, encode_ppdu, flip_bits, flip_error_bits, ppdu_bits
+rng = np.random.default_rng(17)
+h = hashlib.sha256()
+seen = {}
+def out(x):
+    h.update(repr(x).encode())
+def rx(bits, *args):
+    try:
+        reception = decode_ppdu(bits, *args)
+    except DecodeError as error:
+        kind = type(error).__name__
+        out((kind, error.reason, error.reception))
+    else:
+        kind = "corrected" if reception.corrected_bits else "clean"
+        out(reception)
+    seen[kind] = seen.get(kind, 0) + 1
+for fec in ("none", "nrnsc", "rsc"):
+    for interleave in (False, True):
+        for whiten in (False, True):
+            for fcs in (2, 4):
+                for sfd in (0, 1):
+                    cfg = PhyConfig(fec=fec, interleave=interleave, whiten=whiten, fcs_octets=fcs, sfd=sfd)
+                    dec = ("nrnsc" if fec == "none" else fec, interleave)
+                    for length in (fcs, fcs + 1, 7, 8, 9, 32, 33, 127, 250):
+                        psdu = append_fcs(rng.bytes(length - fcs), fcs)
+                        bits = encode_ppdu(psdu, cfg)
+                        out((bits, ppdu_bits(length, cfg)))
+                        rx(bits, sfd, *dec)
+                        for errors in (1, 2, 3, 8, 40):
+                            where = rng.choice(8 * len(bits), errors, replace=False)
+                            rx(flip_bits(bits, where), sfd, *dec)
+                            rx(flip_error_bits(bits, np.sort(where)), sfd, *dec)
+                        shift = int(rng.integers(1, 8))
+                        value = int.from_bytes(b"\x55" + bits, "big") >> shift
+                        rx(value.to_bytes(len(bits) + 1, "big"), sfd, *dec)
+                        rx(bits[: len(bits) // 2], sfd, *dec)
+for _ in range(300):
+    rx(rng.bytes(int(rng.integers(0, 80))), int(rng.integers(0, 2)))
+print(json.dumps({"digest": h.hexdigest(), "seen": seen, "compiled": radio.compiled_modules()}))
+"""
+
+
+def run_python(code: str, *args: str, pure: bool) -> str:
+    env = {k: v for k, v in os.environ.items() if k != "DREMU_PURE"}
+    if pure:
+        env["DREMU_PURE"] = "1"
+    done = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=600,
+    )
+    return done.stdout.strip().splitlines()[-1]
+
+
+def built_modules() -> list[str]:
+    """The modules of radio and devices with an extension module next to their .py."""
+    return sorted(
+        ".".join(so.relative_to(ROOT).parts[:-1] + (so.name.partition(".")[0],))
+        for package in ("radio", "devices")
+        for suffix in EXTENSION_SUFFIXES
+        for so in (ROOT / package).rglob(f"*{suffix}")
+    )
+
+
+needs_build = pytest.mark.skipif(
+    not built_modules() or radio.pure_requested(),
+    reason="no compiled modules in this install (pure Python, or DREMU_PURE set)",
+)
+
+
+def test_the_pure_switch_imports_every_module_from_its_source():
+    got = json.loads(
+        run_python(
+            "import json, radio, radio.fec, radio.sun_fsk, radio.medium, devices.home_gateway;"
+            "print(json.dumps([radio.compiled_modules(), radio.fec.__file__, radio.sun_fsk.__file__]))",
+            pure=True,
+        )
+    )
+    assert got[0] == []
+    assert got[1].endswith("fec.py") and got[2].endswith("sun_fsk.py")
+
+
+@needs_build
+def test_an_extension_module_next_to_its_source_is_the_one_imported():
+    code = f"import json, importlib, radio; [importlib.import_module(m) for m in {built_modules()!r}]; print(json.dumps(radio.compiled_modules()))"
+    assert json.loads(run_python(code, pure=False)) == built_modules()
+
+
+@needs_build
+def test_the_codec_gives_the_same_bytes_compiled_and_pure():
+    compiled = json.loads(run_python(CODEC_DIGEST, pure=False))
+    pure = json.loads(run_python(CODEC_DIGEST, pure=True))
+    assert compiled["compiled"] and not pure["compiled"]
+    # every outcome of a decode is among those compared
+    kinds = {"clean", "corrected", "NoSfd", "BadPhr", "Truncated", "FecFailure", "BadFcs"}
+    assert set(pure["seen"]) == kinds
+    assert compiled["seen"] == pure["seen"]
+    assert compiled["digest"] == pure["digest"]
+
+
+RUN = r"""
+import hashlib, json, sys
+from pathlib import Path
+import radio
+from emu.run import run_scenario
+from emu.scenario import scenario_from_dict
+s = scenario_from_dict(json.loads(sys.argv[1]))
+out = Path(sys.argv[2])
+run_scenario(s, out, workers=int(sys.argv[3]))
+digest = {}
+for p in sorted(out.rglob("*")):
+    if p.is_file():
+        data = p.read_bytes()
+        if p.name == "summary.json":
+            data = b"".join(x for x in data.splitlines() if b'"wall_s"' not in x)
+        digest[str(p.relative_to(out))] = hashlib.sha256(data).hexdigest()
+print(json.dumps({"files": digest, "compiled": radio.compiled_modules()}))
+"""
+
+SMALL_RUN = {
+    "duration_s": 60.0,
+    "houses": {"count": 120},
+    "topology": {"kind": "distributed", "clusters": 3},
+    "output": {"trace": True},
+}
+
+
+@needs_build
+@pytest.mark.slow
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_a_run_is_the_same_bytes_compiled_and_pure(tmp_path, workers):
+    scenario = json.dumps(SMALL_RUN)
+    compiled = json.loads(run_python(RUN, scenario, str(tmp_path / "c"), str(workers), pure=False))
+    pure = json.loads(run_python(RUN, scenario, str(tmp_path / "p"), str(workers), pure=True))
+    assert compiled["compiled"] and not pure["compiled"]
+    assert {"summary.json", "trace.pcap"} <= set(pure["files"])
+    assert compiled["files"] == pure["files"]
