@@ -84,10 +84,12 @@ def run_python(code: str, *args: str, pure: bool) -> str:
 def built_modules() -> list[str]:
     """The modules of radio and devices with an extension module next to their .py."""
     return sorted(
-        ".".join(so.relative_to(ROOT).parts[:-1] + (so.name.partition(".")[0],))
-        for package in ("radio", "devices")
-        for suffix in EXTENSION_SUFFIXES
-        for so in (ROOT / package).rglob(f"*{suffix}")
+        {
+            ".".join(so.relative_to(ROOT).parts[:-1] + (so.name.partition(".")[0],))
+            for package in ("radio", "devices")
+            for suffix in EXTENSION_SUFFIXES
+            for so in (ROOT / package).rglob(f"*{suffix}")
+        }
     )
 
 
