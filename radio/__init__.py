@@ -6,7 +6,7 @@ Some of its modules may run compiled: the install compiles those that setup.py l
 their own source, and an extension module next to its .py takes precedence on import.
 ``DREMU_PURE=1`` in the environment makes every module of radio and devices import from its
 .py instead (the same results, tests/test_compiled.py); ``compiled_modules()`` tells which
-path runs (docs/performance.md, "Compiled path").
+path runs, ``build_description()`` says it in words (docs/performance.md, "Compiled path").
 """
 
 from __future__ import annotations
@@ -39,6 +39,12 @@ def compiled_modules() -> list[str]:
         if name.partition(".")[0] in _PACKAGES
         and str(getattr(module, "__file__", "")).endswith(tuple(EXTENSION_SUFFIXES))
     )
+
+
+def build_description() -> str:
+    """Which path the modules imported so far run: "compiled: <modules>" or "pure Python"."""
+    compiled = compiled_modules()
+    return f"compiled: {', '.join(compiled)}" if compiled else "pure Python"
 
 
 class _SourceOnly:

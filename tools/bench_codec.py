@@ -7,7 +7,8 @@ the PHY encode, the decode of a clean frame, the decode with 1, 3 and 8 bit erro
 at random over the PHR and PSDU part), and encode + clean decode together; then encode and
 clean decode of every coded mode (code x interleaving x whitening) against the targets of
 the hot path (docs/phy.md). Times are CPU time (time.process_time), the best chunk of 500
-frames over ``--repeat`` passes.
+frames over ``--repeat`` passes. The first line says which path runs: compiled (the modules
+setup.py compiles) or pure Python (``DREMU_PURE=1``, or an install without a C compiler).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import time
 
 import numpy as np
 
+import radio
 from radio.errors import DecodeError
 from radio.mac import data_frame, parse_data_header
 from radio.sun_fsk import PhyConfig, decode_ppdu, encode_ppdu, flip_bits, ppdu_bits
@@ -51,6 +53,7 @@ def main() -> None:
     n = args.frames
     payloads = [rng.bytes(args.psdu - 13) for _ in range(n)]
     mpdus = [data_frame(0x0001, 0x1234, 0xABCD, i & 0xFF, p) for i, p in enumerate(payloads)]
+    print(f"codec: {radio.build_description()}")
     print(f"PSDU {args.psdu} octets, {n} frames, us per frame")
     print(
         f"  MAC build (data_frame)          {per_frame_us(lambda p: data_frame(1, 2, 3, 4, p), payloads, repeat):7.2f}"

@@ -8,7 +8,8 @@
 
 Each run is a fresh process, so peak memory is the run's own: ``peak_mib`` is the largest
 process (the runner or one of its workers), ``peak_total_mib`` their sum, an upper bound.
-``cpu_s`` adds the workers' CPU time to the runner's.
+``cpu_s`` adds the workers' CPU time to the runner's. ``compiled`` lists the modules that ran
+compiled (empty: pure Python, with ``DREMU_PURE=1`` or an install without a C compiler).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import tempfile
 CHILD = r"""
 import json, resource, sys, time
 from pathlib import Path
+import radio
 from emu.run import run_scenario
 from emu.scenario import load_scenario, with_overrides
 from emu.run import default_workers
@@ -46,6 +48,7 @@ print(json.dumps({
     "us_per_frame": round(1e6 * wall / max(1, summary["frames_sent"]), 1),
     "cpu_us_per_frame": round(1e6 * cpu / max(1, summary["frames_sent"]), 1),
     "workers": workers,
+    "compiled": radio.compiled_modules(),
     "peak_mib": round(max(own_mib, kids_mib)),
     "peak_total_mib": round(own_mib + (workers - 1) * kids_mib),
     "overload_w_per_house": round(summary["overload_w_per_house"], 2),

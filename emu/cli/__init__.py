@@ -12,10 +12,14 @@ from emu.cli.run import collate, run, validate
 from emu.cli.study import figures, reproduce, sweep
 from emu.cli.trace import trace
 from emu.cli.view import view
+from radio import build_description
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
-@click.version_option(__version__, prog_name="emu")
+# after the commands' imports, so the codec's modules are among those it reports
+@click.version_option(
+    __version__, prog_name="emu", message=f"%(prog)s %(version)s ({build_description()})"
+)
 def main() -> None:
     """dr-emu: emulate demand-response power control networks over IEEE 802.15.4g.
 
