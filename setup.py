@@ -33,6 +33,10 @@ def _extension(source: str) -> Extension:
 class OptionalBuildExt(build_ext):
     """build_ext that falls back to pure Python instead of failing the install."""
 
+    def initialize_options(self) -> None:
+        super().initialize_options()
+        self.parallel = True  # one compiler per core: the modules are independent
+
     def run(self) -> None:
         if os.environ.get("DREMU_PURE", "") not in ("", "0"):
             self._pure("DREMU_PURE is set")
