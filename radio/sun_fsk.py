@@ -211,7 +211,7 @@ def ppdu_bits(psdu_len: int, cfg: PhyConfig) -> int:
 # -- encoder --------------------------------------------------------------------------------
 
 
-def encode_ppdu(psdu: bytes, cfg: PhyConfig) -> bytes:
+def encode_ppdu(psdu: bytes | bytearray | memoryview, cfg: PhyConfig) -> bytes:
     """On-air bits of a PPDU carrying ``psdu`` (FCS included), packed in air order."""
     length = len(psdu)
     if not cfg.fcs_octets <= length <= MAX_PSDU:
@@ -381,7 +381,7 @@ _receivers: dict[tuple[str, bool], _Receiver] = {}
 
 
 def decode_ppdu(
-    bits: bytes, sfd: int = 0, fec: str = "nrnsc", interleave: bool = True
+    bits: bytes | bytearray | memoryview, sfd: int = 0, fec: str = "nrnsc", interleave: bool = True
 ) -> Reception:
     """Receive one PPDU from air-order ``bits``; raises only ``radio.errors.DecodeError``s.
 

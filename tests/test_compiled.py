@@ -51,6 +51,9 @@ for fec in ("none", "nrnsc", "rsc"):
                         bits = encode_ppdu(psdu, cfg)
                         out((bits, ppdu_bits(length, cfg)))
                         rx(bits, sfd, *dec)
+                        rx(bytearray(bits), sfd, *dec)  # any bytes-like, as annotated
+                        rx(memoryview(bits), sfd, *dec)
+                        out(encode_ppdu(bytearray(psdu), cfg) == bits)
                         for errors in (1, 2, 3, 8, 40):
                             where = rng.choice(8 * len(bits), errors, replace=False)
                             rx(flip_bits(bits, where), sfd, *dec)
