@@ -2,7 +2,7 @@
 
 Everything else about the package is in pyproject.toml. ``pip install -e .`` (or ``.[test]``)
 compiles the modules of ``COMPILED`` with Cython in pure-Python mode (the .py is the only
-source; its annotations are the types) and puts each extension module next to its .py, where
+source) and puts each extension module next to its .py, where
 it takes precedence on import. If that cannot be done (no C compiler, a failed build) or
 ``DREMU_PURE=1`` is set, the install is pure Python, with one line that says why (shown by
 ``pip install -v``). Both paths give the same bytes (tests/test_compiled.py);
@@ -18,8 +18,8 @@ from pathlib import Path
 from setuptools import Extension, setup
 from setuptools.command.build_ext import build_ext
 
-# The modules compiled, as paths of their source. Adding one is one line here; its annotations
-# must hold at run time, since compiled code checks them (docs/performance.md).
+# The modules compiled, as paths of their source. Adding one is one line here (then check it
+# with tests/test_compiled.py and docs/performance.md's "Compiled path").
 COMPILED = [
     "radio/fec.py",
     "radio/sun_fsk.py",
@@ -47,7 +47,13 @@ class OptionalBuildExt(build_ext):
             generated = cythonize(
                 self.extensions,
                 build_dir="build/cython",  # the generated C, out of the source tree
-                compiler_directives={"language_level": 3},
+                force=True,  # a second or two; a cached C file may have older directives
+                # Annotations are not used as C types: with them Cython converts arguments
+                # (an int-annotated 2.5 becomes 2, a bool 1, a float-annotated 1 becomes 1.0)
+                # or rejects them (a bytearray for bytes), so the compiled module would behave
+                # differently from its .py whenever a hint is looser than mypy's view of it.
+                # Measured on the codec, they gain nothing (docs/performance.md).
+                compiler_directives={"language_level": 3, "annotation_typing": False},
                 quiet=True,
             )
             for ext, c_ext in zip(self.extensions, generated, strict=True):
