@@ -38,8 +38,9 @@ class OptionalBuildExt(build_ext):
         self.parallel = True  # one compiler per core: the modules are independent
 
     def run(self) -> None:
+        in_place = self.inplace  # an editable install (setuptools' run() clears it meanwhile)
         if os.environ.get("DREMU_PURE", "") not in ("", "0"):
-            self._pure("DREMU_PURE is set")
+            self._pure("DREMU_PURE is set", in_place)
             return
         try:
             from Cython.Build import cythonize
@@ -60,16 +61,18 @@ class OptionalBuildExt(build_ext):
                 ext.sources = c_ext.sources  # setuptools' Extension kept: editable installs need it
             super().run()
         except Exception as error:  # any failure to compile means the pure-Python install
-            self._pure(f"{type(error).__name__}: {error}".splitlines()[0])
+            self._pure(f"{type(error).__name__}: {error}".splitlines()[0], in_place)
             return
         names = ", ".join(ext.name for ext in self.extensions)
         print(f"dr-emu: compiled with Cython: {names}", file=sys.stderr)
 
-    def _pure(self, why: str) -> None:
+    def _pure(self, why: str, in_place: bool) -> None:
         print(f"dr-emu: installing pure Python, not compiled ({why})", file=sys.stderr)
-        if self.inplace:  # an editable install: no stale extension module may shadow the .py
-            for ext in self.extensions:
-                Path(self.get_ext_filename(ext.name)).unlink(missing_ok=True)
+        for ext in self.extensions:  # none built before the failure, none stale in place
+            built = Path(self.get_ext_filename(ext.name))
+            (self.build_lib / built).unlink(missing_ok=True)
+            if in_place:  # an editable install: the copies next to the .py
+                built.unlink(missing_ok=True)
 
 
 setup(
