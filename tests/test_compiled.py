@@ -4,8 +4,10 @@ pure-Python one: the same bytes out of the codec, the same results out of a run,
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import zipfile
 from importlib.machinery import EXTENSION_SUFFIXES
 from pathlib import Path
 
@@ -169,3 +171,32 @@ def test_a_run_is_the_same_bytes_compiled_and_pure(tmp_path, workers):
     assert compiled["compiled"] and not pure["compiled"]
     assert {"summary.json", "trace.pcap"} <= set(pure["files"])
     assert compiled["files"] == pure["files"]
+
+
+@pytest.mark.slow
+def test_without_a_working_compiler_the_install_is_pure_python(tmp_path):
+    # The build as pip runs it (isolated, from a copy of the tree), with a C compiler that
+    # always fails: the wheel is made, with the .py files and no extension module.
+    source = tmp_path / "src"
+    source.mkdir()
+    for name in ("setup.py", "pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    skip = shutil.ignore_patterns("*.so", "__pycache__")
+    for package in ("radio", "devices", "emu"):
+        shutil.copytree(ROOT / package, source / package, ignore=skip)
+    env = {**os.environ, "CC": "/bin/false"}
+    env.pop("DREMU_PURE", None)
+    done = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-v", "--no-deps", "-w", str(tmp_path), "."],
+        cwd=source,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "dr-emu: installing pure Python, not compiled (CompileError" in done.stdout + done.stderr
+    (wheel,) = tmp_path.glob("*.whl")
+    names = zipfile.ZipFile(wheel).namelist()
+    assert "radio/fec.py" in names and "radio/sun_fsk.py" in names
+    assert not [n for n in names if n.endswith(tuple(EXTENSION_SUFFIXES))]
