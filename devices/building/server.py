@@ -126,6 +126,9 @@ class LabServer(Node):
         self.rpc_errors = 0
         self._pending: dict[int, tuple[int, str, dict[str, Any]]] = {}
         self._rid = 0
+        # How an RPC frame goes to switch j: over the emulated WLAN, unless a live run's
+        # real sockets carry it (emu.live.server_links). Replies come back to `on_rpc`.
+        self.send_rpc: Callable[[int, bytes], None] = self.send_over_wlan
         mac.on_data = self.on_frame
         ap.on_receive = self.on_wlan
 
@@ -247,17 +250,29 @@ class LabServer(Node):
         self.commands += 1
         self._rpc(j, "Switch.Set", {"id": p, "on": on})
 
-    # -- the WLAN ----------------------------------------------------------------------------------
+    # -- the switches' RPC ---------------------------------------------------------------------------
 
     def _rpc(self, j: int, method: str, params: dict[str, Any] | None) -> None:
         self._rid += 1
         self._pending[self._rid] = (j, method, params or {})
-        self.ap.send(self.switches[j].station, request(self._rid, self.rpc_name, method, params))
+        self.send_rpc(j, request(self._rid, self.rpc_name, method, params))
+
+    def send_over_wlan(self, j: int, payload: bytes) -> None:
+        """An RPC frame to switch j through the lab's access point (802.11b)."""
+        self.ap.send(self.switches[j].station, payload)
 
     def on_wlan(self, src: int, payload: bytes) -> None:
+        """The WLAN's receive interrupt: a frame from the station ``src``."""
         j = self.switch_of.get(src)
+        if j is not None:
+            self.on_rpc(j, payload)
+
+    def on_rpc(self, j: int, payload: bytes) -> None:
+        """A frame from switch j (a response or a NotifyStatus), whatever carried it. A
+        request whose response never comes is lost: its port may be set again after
+        ``request_timeout_s``, and the next poll reads the truth."""
         reply = parse_reply(payload)
-        if j is None or reply is None:
+        if reply is None:
             return
         if reply.method == "NotifyStatus":
             self._update(j, channel_updates(reply.params or {}))

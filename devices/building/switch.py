@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from typing import Any
 
 from devices.building.loads import Outlet
@@ -55,6 +56,9 @@ class PowerSwitch(Node):
         # Outside observers of every NotifyStatus (a live run's WebSocket clients): called
         # with (ts, port, changed fields). None in an ordinary run: it costs nothing.
         self.listeners: list[Callable[[float, int, dict[str, Any]], None]] = []
+        # How its NotifyStatus frames reach its server: over the WLAN; None when a live
+        # run's WebSocket to the server carries them (emu.live.server_links).
+        self.notify_server: Callable[[bytes], None] | None = partial(station.send, server)
         station.on_receive = self.on_receive
         for k, outlet in enumerate(outlets):
             outlet.on_change = self._metered(k)
@@ -117,9 +121,8 @@ class PowerSwitch(Node):
             self._apower[k] = outlet.power_w
             self.notifications += 1
             fields = {"output": outlet.on, "apower": round(outlet.power_w, 1)}
-            self.station.send(
-                self.server, notify_status(self.state, {k: fields}, now, self.server_name)
-            )
+            if self.notify_server is not None:
+                self.notify_server(notify_status(self.state, {k: fields}, now, self.server_name))
             for listener in self.listeners:
                 listener(now, k, fields)
 
