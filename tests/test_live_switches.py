@@ -51,13 +51,15 @@ class FakeSwitch:
     def __init__(self) -> None:
         self.state = SwitchState(device_id(MAC), MAC, "t1")
         self.calls: list[tuple[bytes, str]] = []
+        self.users: list[bool] = []
         self.ended = False
         self.endpoint = Endpoint(self.state, self.call)
 
-    async def call(self, payload: bytes, source: str) -> bytes | None:
+    async def call(self, payload: bytes, source: str, user: bool) -> bytes | None:
         if self.ended:
             raise RunEnded()
         self.calls.append((payload, source))
+        self.users.append(user)
         response, self.state = handle_request(self.state, payload, source=source)
         return response
 

@@ -72,6 +72,13 @@ def validate(scenario: str) -> None:
     help="--live: the first switch's TCP port (switch i on base + i; 0: any free ports).",
 )
 @click.option(
+    "--lab-link",
+    type=click.Choice(["http", "wlan"]),
+    help="--live: how the lab servers reach their switches: over the real sockets, each a "
+    "WebSocket to the switch's /rpc (http, the default), or over the emulated 802.11b WLAN "
+    "(wlan), as in a run that is not live.",
+)
+@click.option(
     "--controller",
     "controllers",
     multiple=True,
@@ -100,6 +107,7 @@ def run(
     port: int,
     live: bool,
     base_port: int,
+    lab_link: str | None,
     controllers: tuple[str, ...],
     scheduler: str | None = None,
 ) -> None:
@@ -121,11 +129,13 @@ def run(
         )
     if live and speed is None:
         speed = 1.0
+    if lab_link is not None and not live:
+        fail("--lab-link: only with --live (a run that is not live keeps the WLAN)")
     loaded = load_scenario_or_fail(
         scenario, **{"seed": seed, "duration_s": duration, "output.trace": trace}
     )
     out_dir = Path(out or loaded.results_dir)
-    attachments = _attachments(loaded, live, host, base_port, controllers)
+    attachments = _attachments(loaded, live, host, base_port, lab_link or "http", controllers)
     watch, server = _dashboard(host, port, speed) if dashboard else (None, None)
     try:
         with _Progress(loaded.duration_s) as progress:
@@ -178,14 +188,18 @@ def run(
         sys.exit(exit_status(outcome.signal))
 
 
-def _attachments(loaded, live: bool, host: str, base_port: int, controllers: tuple[str, ...]):
+def _attachments(
+    loaded, live: bool, host: str, base_port: int, lab_link: str, controllers: tuple[str, ...]
+):
     """What --live and --controller plug into the run (``emu.run.attach``)."""
     attachments: list = []
     if live:
         from emu.live.switches import LiveSwitches
 
         attachments.append(
-            LiveSwitches(host, base_port, announce=lambda line: click.echo(line, err=True))
+            LiveSwitches(
+                host, base_port, lambda line: click.echo(line, err=True), lab_link=lab_link
+            )
         )
     if loaded.openadr.vtn_url is not None:
         from emu.live.openadr import OpenAdrVen

@@ -9,6 +9,11 @@
 - WebSocket ``/rpc``: frames both ways; once a client has sent a frame with a ``src``, it
   gets a ``NotifyStatus`` (``dst`` its ``src``) at every change of a port's relay or power.
 
+The switch's own lab server may be a client too (``emu.live.server_links``): its WebSocket
+opens with the run's secret in the `LAB_HEADER` header, which no one outside the process
+knows. Its requests are the server's, not a user's (``call``'s ``user`` is False), and it is
+notified from the upgrade on, as the lab (``dst`` its ``rpc_name``), before its first frame.
+
 The requests themselves are answered by the switch's own firmware on the run's loop
 (`Endpoint.call`, the same ``devices.building.shelly.handle_request`` as on the emulated
 WLAN), so a request from outside is the same octets in, the same octets out. Nothing raises:
@@ -18,6 +23,7 @@ a malformed request gets its protocol's error answer, an unexpected failure a lo
 from __future__ import annotations
 
 import asyncio
+import hmac
 import json
 import logging
 from collections.abc import Awaitable, Callable, Mapping
@@ -39,6 +45,7 @@ log = logging.getLogger("emu.live.switches")
 HTTP_SRC = "http"  # the "src" of a request made of a URL (GET or POST /rpc/<Method>)
 CLIENT_QUEUE = 1000  # frames a WebSocket client may fall behind before it is closed
 UNAVAILABLE = 503  # the run has ended (or is not answering): our code, in Shelly's style
+LAB_HEADER = "X-Dr-Emu-Lab-Server"  # the lab server's WebSocket carries the run's secret
 
 
 class RunEnded(RuntimeError):
@@ -81,17 +88,28 @@ def _error_body(code: int, message: str) -> web.Response:
 
 
 class Endpoint:
-    """What the HTTP side of one switch needs: ``call(payload, source)`` answers a request
-    (on the run's loop; raises `RunEnded`), and the WebSocket clients to notify."""
+    """What the HTTP side of one switch needs: ``call(payload, source, user)`` answers a
+    request (on the run's loop; raises `RunEnded`; ``user``: not the lab server's), and the
+    WebSocket clients to notify. ``lab``: the lab server's (secret, name), when it is one."""
 
     def __init__(
         self,
         identity: SwitchState,
-        call: Callable[[bytes, str], Awaitable[bytes | None]],
+        call: Callable[[bytes, str, bool], Awaitable[bytes | None]],
+        lab: tuple[str, str] | None = None,
     ) -> None:
         self.identity = identity  # device id and MAC, for the notifications' "src"
         self.call = call
+        self.lab = lab
         self.clients: dict[asyncio.Queue, str] = {}  # queue -> the client's "src"
+
+    def is_lab(self, secret: str | None) -> bool:
+        """Whether a WebSocket opened with ``secret`` (its `LAB_HEADER`) is the lab server's."""
+        return (
+            self.lab is not None
+            and secret is not None
+            and hmac.compare_digest(secret.encode(), self.lab[0].encode())
+        )
 
     def notify(self, ts: float, port: int, fields: dict[str, Any]) -> None:
         """A port changed (on the server's loop): a NotifyStatus to every client."""
@@ -144,7 +162,7 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
     app = web.Application(middlewares=[guard], client_max_size=MAX_REQUEST_OCTETS)
 
     async def answer(payload: bytes, source: str) -> dict[str, Any] | None:
-        response = await endpoint.call(payload, source)
+        response = await endpoint.call(payload, source, True)
         return None if response is None else json.loads(response)
 
     async def shelly(request: web.Request) -> web.Response:
@@ -179,15 +197,23 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
             if request.headers.get("Upgrade", "").lower() == "websocket":
                 return await websocket(request)
             return _error_body(INVALID_REQUEST, "GET /rpc is the WebSocket: POST a frame")
-        response = await endpoint.call(await request.read(), "HTTP_in")
+        response = await endpoint.call(await request.read(), "HTTP_in", True)
         if response is None:
             return web.Response(status=204)  # a notification: acted on, not answered
         return web.Response(body=response, content_type="application/json")
 
     async def websocket(request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(protocols=("json-rpc",), max_msg_size=MAX_REQUEST_OCTETS)
-        await ws.prepare(request)
         queue: asyncio.Queue = asyncio.Queue(maxsize=CLIENT_QUEUE)
+        lab = endpoint.is_lab(request.headers.get(LAB_HEADER))
+        if lab:  # notified from the upgrade on: no change is missed before its first frame
+            assert endpoint.lab is not None
+            endpoint.clients[queue] = endpoint.lab[1]
+        try:
+            await ws.prepare(request)
+        except BaseException:
+            endpoint.clients.pop(queue, None)
+            raise
         sender = asyncio.ensure_future(_send(ws, queue))
         try:
             async for message in ws:
@@ -200,7 +226,7 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
                     if src is not None:
                         endpoint.clients[queue] = src
                 try:
-                    response = await endpoint.call(payload, "WS_in")
+                    response = await endpoint.call(payload, "WS_in", not lab)
                 except RunEnded:
                     await ws.close(code=1001, message=b"the run has ended")
                     break

@@ -8,12 +8,17 @@ at the emulated instant it arrives). A request that switches a relay is a user's
 applied to the emulated appliances, recorded as a ``user`` event (``events.jsonl``), and the
 lab server sees it as it sees any change: the switch's NotifyStatus, its next status poll,
 the room meter's next reading. When the run ends, requests get 503 and the servers close.
+
+With ``lab_link="http"`` (the default) the lab servers themselves control their switches over
+these sockets (``emu.live.server_links``): their requests are theirs, not a user's, and are
+not recorded; with ``"wlan"`` they keep to the emulated WLAN.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import secrets
 from collections.abc import Callable
 from concurrent.futures import Future
 from pathlib import Path
@@ -21,6 +26,7 @@ from typing import Any
 
 from devices.building.switch import PowerSwitch
 from emu.kernel import VirtualTimeLoop
+from emu.live.server_links import ServerLinks, links_of
 from emu.live.shelly_http import Endpoint, RunEnded, make_switch_app
 from emu.live.threads import ServerThread, is_loopback
 from emu.run.attach import Attached, AttachError
@@ -28,6 +34,7 @@ from emu.run.watch import Event
 from emu.scenario import Scenario
 
 DEFAULT_BASE_PORT = 8800
+LAB_LINKS = ("http", "wlan")  # how the lab servers reach their switches in a live run
 ANSWER_TIMEOUT_S = 5.0  # wall seconds a request waits for the run's loop
 
 
@@ -39,11 +46,17 @@ class LiveSwitches:
         host: str = "127.0.0.1",
         base_port: int = DEFAULT_BASE_PORT,
         announce: Callable[[str], None] | None = None,
+        lab_link: str = "http",
     ) -> None:
+        if lab_link not in LAB_LINKS:
+            raise ValueError(f"lab_link must be one of {', '.join(LAB_LINKS)}, not {lab_link!r}")
         self.host = host
         self.base_port = base_port
         self.announce = announce
+        self.lab_link = lab_link
+        self.secret = secrets.token_urlsafe(24)  # known to the lab servers' links only
         self.server: ServerThread | None = None
+        self.links: ServerLinks | None = None
         self.switches: list[PowerSwitch] = []
         self.endpoints: list[Endpoint] = []
         self.ports: list[int] = []
@@ -63,6 +76,8 @@ class LiveSwitches:
         if self.switches:
             self._serve()
         self.devices = device_table(run.scenario, self.switches, self.host, self.ports)
+        if self.switches and self.lab_link == "http":
+            self._link_servers(getattr(run.world, "controllers", []))
         Path(run.results, "devices.json").write_text(
             json.dumps({"host": self.host, "devices": self.devices}, indent=1) + "\n"
         )
@@ -71,12 +86,18 @@ class LiveSwitches:
                 self.announce("--live: no switches to serve (the scenario has no building)")
             for d in self.devices:
                 self.announce(f"switch {d['name']} ({d['lab']}, room {d['room']}): {d['url']}")
+            if self.links is not None:
+                self.announce(
+                    f"lab servers: on HTTP ({len(self.links.links)} WebSocket links; "
+                    "--lab-link wlan keeps them on the emulated WLAN)"
+                )
 
     def _serve(self) -> None:
         server = ServerThread(self.host, name="emu-switches")
         loopback = is_loopback(self.host)
         self.endpoints = [
-            Endpoint(switch.state, self._caller(j)) for j, switch in enumerate(self.switches)
+            Endpoint(switch.state, self._caller(j), (self.secret, switch.server_name))
+            for j, switch in enumerate(self.switches)
         ]
         wanted = [self.base_port + j if self.base_port else 0 for j in range(len(self.switches))]
         try:
@@ -95,8 +116,27 @@ class LiveSwitches:
         for switch, endpoint in zip(self.switches, self.endpoints, strict=True):
             switch.listeners.append(self._notifier(endpoint))
 
+    def _link_servers(self, servers: list) -> None:
+        """The lab servers' RPC over WebSockets to the switches' ports, not the WLAN."""
+        assert self.server is not None and self.loop is not None
+        host = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(self.host, self.host)
+        shown = f"[{host}]" if ":" in host else host
+        links = ServerLinks(self.server, self.secret, self.loop, self.record)
+        try:
+            links.open(
+                links_of(servers, self.switches, [f"ws://{shown}:{p}/rpc" for p in self.ports])
+            )
+        except AttachError:
+            self.detach()
+            raise
+        self.links = links
+        for switch in self.switches:
+            switch.notify_server = None  # the WebSocket notifies the server
+
     def detach(self) -> None:
         self.attached = False
+        if self.links is not None:
+            self.links.close()
         for switch in self.switches:
             switch.listeners.clear()
         if self.server is not None:
@@ -106,13 +146,13 @@ class LiveSwitches:
     # -- the bridge to the run's loop ------------------------------------------------------
 
     def _caller(self, j: int):
-        async def call(payload: bytes, source: str) -> bytes | None:
+        async def call(payload: bytes, source: str, user: bool) -> bytes | None:
             future: Future[bytes | None] = Future()
             loop = self.loop
             if loop is None or not self.attached:
                 raise RunEnded()
             try:
-                loop.call_soon_threadsafe(self._apply, j, payload, source, future)
+                loop.call_soon_threadsafe(self._apply, j, payload, source, user, future)
             except RuntimeError:  # the run's loop is closed
                 raise RunEnded() from None
             try:
@@ -124,8 +164,9 @@ class LiveSwitches:
 
         return call
 
-    def _apply(self, j: int, payload: bytes, source: str, future: Future) -> None:
-        """On the run's loop: the switch's firmware answers; a relay it switched is an event."""
+    def _apply(self, j: int, payload: bytes, source: str, user: bool, future: Future) -> None:
+        """On the run's loop: the switch's firmware answers; a relay a user's request
+        switched is an event (the lab server's own commands are not: they are the run's)."""
         if future.done():
             return
         if not self.attached:
@@ -137,6 +178,9 @@ class LiveSwitches:
             response = switch.handle(payload, source)
         except Exception as error:  # noqa: BLE001 - handed to the HTTP side (a 500, logged)
             future.set_exception(error)
+            return
+        if not user:
+            future.set_result(response)
             return
         assert self.loop is not None
         t = self.loop.time()
