@@ -2,6 +2,7 @@
 locally it explores new examples every run."""
 
 import os
+import socket
 from pathlib import Path
 
 from hypothesis import settings
@@ -23,3 +24,21 @@ def children_of(pid: int) -> list[int]:
             if ppid == pid:
                 kids.append(int(entry.name))
     return kids
+
+
+def open_sockets() -> int:
+    """The sockets this process holds (from /proc/self/fd)."""
+    n = 0
+    for fd in Path("/proc/self/fd").iterdir():
+        try:
+            n += os.readlink(fd).startswith("socket:")
+        except OSError:
+            continue
+    return n
+
+
+def refused(port: int) -> bool:
+    """Nothing listens on 127.0.0.1:``port``."""
+    with socket.socket() as s:
+        s.settimeout(2)
+        return s.connect_ex(("127.0.0.1", port)) != 0

@@ -63,6 +63,8 @@ def test_ctrl_c_stops_a_live_run_and_closes_its_switches(tmp_path):
         (["--controller", "area/1/0"], "expected NODE=URL"),
         (["--controller", "area/1/0=ftp://x"], "must be ws://"),
         (["--controller", "area/9/9=ws://127.0.0.1:9/"], "no controller area/9/9"),
+        (["--lab-link", "wlan"], "--lab-link: only with --live"),
+        (["--live", "--lab-link", "udp"], "'udp' is not one of 'http', 'wlan'"),
     ],
 )
 def test_bad_controller_options_are_refused(tmp_path, args, message):

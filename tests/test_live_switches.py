@@ -6,14 +6,13 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
 import socket
 import threading
-from pathlib import Path
 
 import pytest
 from aiohttp import ClientSession, WSMsgType
 from aiohttp.test_utils import TestClient, TestServer
+from conftest import open_sockets, refused
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -159,7 +158,7 @@ async def test_a_request_after_the_run_ended_is_a_503():
 
 
 @pytest.mark.asyncio
-async def test_another_host_name_is_refused():
+async def test_another_host_name_isrefused():
     fake = FakeSwitch()
     client = await _client(fake)
     try:
@@ -243,23 +242,6 @@ BUILDING = {
 }  # fmt: skip
 
 
-def _sockets() -> int:
-    fds = Path("/proc/self/fd")
-    n = 0
-    for fd in fds.iterdir():
-        try:
-            n += os.readlink(fd).startswith("socket:")
-        except OSError:
-            continue
-    return n
-
-
-def _refused(port: int) -> bool:
-    with socket.socket() as s:
-        s.settimeout(2)
-        return s.connect_ex(("127.0.0.1", port)) != 0
-
-
 @pytest.mark.slow
 @pytest.mark.asyncio
 async def test_a_live_building_run_is_driven_by_http_and_aioshelly(tmp_path):
@@ -267,7 +249,7 @@ async def test_a_live_building_run_is_driven_by_http_and_aioshelly(tmp_path):
     from aioshelly.common import ConnectionOptions, get_info
     from aioshelly.rpc_device import RpcDevice
 
-    sockets_before = _sockets()
+    sockets_before = open_sockets()
     ready = threading.Event()
     reached = threading.Event()  # emulated time 8 s: every room's meter has read once
     switches = LiveSwitches("127.0.0.1", 0, announce=lambda line: None)
@@ -338,8 +320,8 @@ async def test_a_live_building_run_is_driven_by_http_and_aioshelly(tmp_path):
     assert outcome["r"].summary["emulated_s"] == 40.0
 
     # the servers are closed, and no socket is left open
-    assert _refused(s1) and _refused(s2)
-    assert _sockets() <= sockets_before
+    assert refused(s1) and refused(s2)
+    assert open_sockets() <= sockets_before
 
     # the user's actions are events of the run
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]

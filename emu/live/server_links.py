@@ -246,11 +246,16 @@ class ServerLinks:
 
     # -- the end ------------------------------------------------------------------------------
 
-    def close(self) -> None:
-        """Close every link (on the run's thread): the servers' frames go nowhere after."""
+    def stop(self) -> None:
+        """The run is ending (on the run's thread): the servers' frames go nowhere from now
+        on, and a link that closes is not lost."""
         self.closing = True
         for link in self.links:
             link.server.send_rpc = _nowhere
+
+    def close(self) -> None:
+        """Close every link (on the run's thread)."""
+        self.stop()
         if self.thread.thread.is_alive():
             with contextlib.suppress(RuntimeError):
                 self.thread.call(self._close()).result(10)

@@ -64,6 +64,7 @@ class LiveSwitches:
         self.loop: VirtualTimeLoop | None = None
         self.record: Callable[[Event], None] = lambda event: None
         self.attached = False
+        self.waiting: set[Future] = set()  # requests handed to the run's loop, not answered
 
     # -- the attachment -------------------------------------------------------------------
 
@@ -136,6 +137,11 @@ class LiveSwitches:
     def detach(self) -> None:
         self.attached = False
         if self.links is not None:
+            self.links.stop()
+        for future in list(self.waiting):  # the run's loop will not answer them now
+            if not future.done():
+                future.set_exception(RunEnded())
+        if self.links is not None:
             self.links.close()
         for switch in self.switches:
             switch.listeners.clear()
@@ -151,6 +157,8 @@ class LiveSwitches:
             loop = self.loop
             if loop is None or not self.attached:
                 raise RunEnded()
+            self.waiting.add(future)
+            future.add_done_callback(self.waiting.discard)
             try:
                 loop.call_soon_threadsafe(self._apply, j, payload, source, user, future)
             except RuntimeError:  # the run's loop is closed
