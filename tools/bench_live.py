@@ -6,10 +6,13 @@ process, per wall second, for a paced building run
   - live with CLIENTS outside clients each polling every switch once a second
     (`GET /rpc/Shelly.GetStatus`, as a home-automation hub does),
 
-each its own process, in turns, REPEATS times. The clients run in this process, so they are
-not counted in the emulator's CPU; the answers they got and their latency are printed.
+each its own process, in turns, REPEATS times; the live ones with the lab servers on each
+of LAB_LINKS (`--lab-link`: http, their WebSockets to the switches' ports; wlan, the
+emulated WLAN). The clients run in this process, so they are not counted in the emulator's
+CPU; the answers they got and their latency are printed.
 
-    .venv/bin/python tools/bench_live.py --duration 120 --clients 10 --repeats 2
+    .venv/bin/python tools/bench_live.py --duration 120 --clients 10 --repeats 2 \
+        --lab-links http,wlan
 """
 
 from __future__ import annotations
@@ -29,11 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "green_building_peak.yaml"
 
 
-def _emu(out: Path, duration: float, live: bool) -> subprocess.Popen:
+def _emu(out: Path, duration: float, lab_link: str | None) -> subprocess.Popen:
     command = [sys.executable, "-m", "emu.cli", "run", str(SCENARIO), "--duration", str(duration),
                "--speed", "1", "--out", str(out)]  # fmt: skip
-    if live:
-        command += ["--live", "--base-port", "0"]
+    if lab_link is not None:
+        command += ["--live", "--base-port", "0", "--lab-link", lab_link]
     return subprocess.Popen(command, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
 
 
@@ -102,11 +105,11 @@ def _urls(process: subprocess.Popen, count: int) -> list[str]:
     return urls
 
 
-def one(kind: str, duration: float, clients: int, directory: Path) -> dict:
+def one(kind: str, lab_link: str, duration: float, clients: int, directory: Path) -> dict:
     """One run; its CPU time per wall second from its first progress line (built, going:
     the start-up is left out) to its end (collation and summary included)."""
-    out = directory / kind
-    process = _emu(out, duration, live=kind != "plain")
+    out = directory / f"{kind}-{lab_link}"
+    process = _emu(out, duration, lab_link if kind != "plain" else None)
     polled = None
     urls = _urls(process, 24) if kind != "plain" else []  # the default building's switches
     reached = _going(process)
@@ -127,7 +130,8 @@ def one(kind: str, duration: float, clients: int, directory: Path) -> dict:
     process.stderr.read()
     cpu_s = _wait(process)
     wall = time.monotonic() - t0
-    return {"kind": kind, "cpu_s": round(cpu_s, 2), "measured_wall_s": round(wall, 2),
+    return {"kind": kind, "lab_link": lab_link if kind != "plain" else None,
+            "cpu_s": round(cpu_s, 2), "measured_wall_s": round(wall, 2),
             "cpu_per_wall": round((cpu_s - cpu0) / wall, 4), "polled": polled}  # fmt: skip
 
 
@@ -136,11 +140,14 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=120.0, help="emulated (= wall) s")
     parser.add_argument("--clients", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--lab-links", default="http", help="comma-separated: http, wlan")
     args = parser.parse_args()
+    links = args.lab_links.split(",")
+    runs = [("plain", "-")] + [(kind, link) for link in links for kind in ("live", "clients")]
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
         for r in range(args.repeats):
-            for kind in ("plain", "live", "clients"):
-                result = one(kind, args.duration, args.clients, Path(tmp) / str(r))
+            for kind, link in runs:
+                result = one(kind, link, args.duration, args.clients, Path(tmp) / str(r))
                 print(json.dumps({"repeat": r, **result}), flush=True)
 
 
