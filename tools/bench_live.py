@@ -13,6 +13,9 @@ CPU; the answers they got and their latency are printed.
 
     .venv/bin/python tools/bench_live.py --duration 120 --clients 10 --repeats 2 \
         --lab-links http,wlan
+
+``--status-poll-s S`` makes the lab servers poll every switch every S s (the scenario's 300 s:
+a poll every 12.5 s in all), to weigh their own traffic; ``--kinds`` picks the runs.
 """
 
 from __future__ import annotations
@@ -32,8 +35,23 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "green_building_peak.yaml"
 
 
-def _emu(out: Path, duration: float, lab_link: str | None) -> subprocess.Popen:
-    command = [sys.executable, "-m", "emu.cli", "run", str(SCENARIO), "--duration", str(duration),
+def _scenario(directory: Path, status_poll_s: float | None) -> Path:
+    """The afternoon building, its servers' status poll at ``status_poll_s`` if given."""
+    if status_poll_s is None:
+        return SCENARIO
+    from ruamel.yaml import YAML
+
+    yaml = YAML(typ="safe")
+    scenario = yaml.load(SCENARIO.read_text())
+    scenario["building"].setdefault("wlan", {})["status_poll_s"] = status_poll_s
+    path = directory / "scenario.yaml"
+    with path.open("w") as f:
+        yaml.dump(scenario, f)
+    return path
+
+
+def _emu(scenario: Path, out: Path, duration: float, lab_link: str | None) -> subprocess.Popen:
+    command = [sys.executable, "-m", "emu.cli", "run", str(scenario), "--duration", str(duration),
                "--speed", "1", "--out", str(out)]  # fmt: skip
     if lab_link is not None:
         command += ["--live", "--base-port", "0", "--lab-link", lab_link]
@@ -105,11 +123,13 @@ def _urls(process: subprocess.Popen, count: int) -> list[str]:
     return urls
 
 
-def one(kind: str, lab_link: str, duration: float, clients: int, directory: Path) -> dict:
+def one(
+    scenario: Path, kind: str, lab_link: str, duration: float, clients: int, directory: Path
+) -> dict:
     """One run; its CPU time per wall second from its first progress line (built, going:
     the start-up is left out) to its end (collation and summary included)."""
     out = directory / f"{kind}-{lab_link}"
-    process = _emu(out, duration, lab_link if kind != "plain" else None)
+    process = _emu(scenario, out, duration, lab_link if kind != "plain" else None)
     polled = None
     urls = _urls(process, 24) if kind != "plain" else []  # the default building's switches
     reached = _going(process)
@@ -141,13 +161,17 @@ def main() -> None:
     parser.add_argument("--clients", type=int, default=10)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--lab-links", default="http", help="comma-separated: http, wlan")
+    parser.add_argument("--kinds", default="plain,live,clients", help="comma-separated")
+    parser.add_argument("--status-poll-s", type=float, help="the servers' poll of a switch")
     args = parser.parse_args()
-    links = args.lab_links.split(",")
-    runs = [("plain", "-")] + [(kind, link) for link in links for kind in ("live", "clients")]
+    kinds = args.kinds.split(",")
+    runs = [("plain", "-")] if "plain" in kinds else []
+    runs += [(k, link) for link in args.lab_links.split(",") for k in kinds if k != "plain"]
     with tempfile.TemporaryDirectory(prefix="bench-live-") as tmp:
+        scenario = _scenario(Path(tmp), args.status_poll_s)
         for r in range(args.repeats):
             for kind, link in runs:
-                result = one(kind, link, args.duration, args.clients, Path(tmp) / str(r))
+                result = one(scenario, kind, link, args.duration, args.clients, Path(tmp) / str(r))
                 print(json.dumps({"repeat": r, **result}), flush=True)
 
 
