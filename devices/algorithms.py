@@ -22,7 +22,7 @@ import math
 import struct
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 
@@ -401,6 +401,16 @@ def curtail(
         curtailed_w=cut.off_mw / 1000,
         feasible=cut.feasible,
     )
+
+
+class Curtailer(Protocol):
+    """A bottom-layer decision taken elsewhere (an outside controller): every house's hold
+    mask, or None to decide by `curtail` after all. ``decision`` numbers the node's decisions
+    (a cluster's cycle); ``rotation`` is the one `curtail` would be given."""
+
+    def __call__(
+        self, decision: int, states: list[HouseState], limit_w: float, rotation: int
+    ) -> dict[int, int] | None: ...
 
 
 class IterativeCut:

@@ -32,6 +32,11 @@ Fail-safes. Its parent sends a limit every period; when none has come for ``pare
 takes ``safe_limit_w`` (its share of the supply at its lowest) if that is lower. A crash
 (``power_off``) loses everything it knew: after ``power_on`` it boots as at the start, with the
 limit it was built with and no house heard, and rebuilds its picture from the next reports.
+
+Its baseline decision can be taken from outside (``curtailer``, a `Curtailer`: an outside
+controller, docs/live.md): given the cycle, the houses' states, the limit and the rotation, the
+hold mask of every house, or None to decide by its own rule this cycle (the outside controller
+is lost). The masks go out in the downlink slots as its own would.
 """
 
 from __future__ import annotations
@@ -40,7 +45,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 
 from devices.addresses import house_address
-from devices.algorithms import HouseState, IterativeCut, ShedOrder, Slot, curtail
+from devices.algorithms import Curtailer, HouseState, IterativeCut, ShedOrder, Slot, curtail
 from devices.messages import AggregateReport, Command, Limit, MeterReport, decode_payload
 from devices.node import Node
 from radio.errors import DecodeError
@@ -107,6 +112,7 @@ class ClusterController(Node):
         self.reports = 0
         self.powered = True
         self.boots = 0  # how many times it has booted since it was built, less one
+        self.curtailer: Curtailer | None = None
         self._boot(0.0)
         radio.on_frame = self.on_frame
         radio.listen_always()
@@ -198,16 +204,18 @@ class ClusterController(Node):
     def decide(self, cycle: int) -> None:
         """Baseline: one decision from every latest report, then every command in its slot."""
         self.estimate_unheard()
-        result = curtail(
-            list(self.states.values()),
-            self.current_limit(),
-            rotation=cycle,
-            hold_idle=self.hold_idle,
-            order=self.shed_order,
-        )
+        states = list(self.states.values())
+        limit = self.current_limit()
+        masks = None
+        if self.curtailer is not None:
+            masks = self.curtailer(cycle, states, limit, cycle)
+        if masks is None:
+            masks = curtail(
+                states, limit, rotation=cycle, hold_idle=self.hold_idle, order=self.shed_order
+            ).masks
         loop = self.radio.medium.loop
         frame = self.superframe
-        for house, mask in result.masks.items():
+        for house, mask in masks.items():
             if self.needs_command(house, mask, cycle):
                 t = frame.slot_start(cycle, self.command_slot[house])
                 loop.call_at(t, self.command, house, mask, self.boots)

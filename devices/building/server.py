@@ -22,6 +22,8 @@ within a priority go in the lab's switch order, the same every time (no rotation
 a room's lights are not switched on and off from one period to the next).
 
 With ``control`` off it only measures and reports (the run without control of Fig. Meaadd).
+Its decisions can be taken from outside (``curtailer``, as a cluster controller's: an outside
+controller, docs/live.md), on the same rule's view of the lab (`states`).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from devices.algorithms import HouseState, curtail
+from devices.algorithms import Curtailer, HouseState, curtail
 from devices.building.shelly import channel_updates, finite_number, parse_reply, request
 from devices.messages import AggregateReport, Limit, RoomReading, decode_payload
 from devices.node import Node
@@ -110,6 +112,7 @@ class LabServer(Node):
         self.limit_w = limit_w
         self.on_reading = on_reading
         self.on_limit = on_limit
+        self.curtailer: Curtailer | None = None
         self.uplink: Callable[[bytes], float] | None = None  # to the central controller
         self.ports = [[PortView() for _ in s.priorities] for s in self.switches]
         self.switch_of = {s.station: j for j, s in enumerate(self.switches)}
@@ -218,11 +221,16 @@ class LabServer(Node):
         # One fixed order within a priority (the switches' order in the lab): a rotation
         # from period to period, as a cluster controller spreads curtailment over its
         # houses, would switch an AC or the lights on and off every 10 s.
-        result = curtail(self.states(), self.limit_w, hold_idle=self.hold_idle)
+        states = self.states()
+        masks = None
+        if self.curtailer is not None:
+            masks = self.curtailer(self.decisions - 1, states, self.limit_w, 0)
+        if masks is None:
+            masks = curtail(states, self.limit_w, hold_idle=self.hold_idle).masks
         now = self.loop.time()
         off = 0
         for j, switch in enumerate(self.switches):
-            mask = result.masks[j]
+            mask = masks[j]
             for p, priority in enumerate(switch.priorities):
                 port = self.ports[j][p]
                 port.wanted = not mask >> (RANKS - priority) & 1

@@ -76,8 +76,9 @@ def validate(scenario: str) -> None:
     "controllers",
     multiple=True,
     metavar="NODE=URL",
-    help="Replace an upper controller (area/L/I; area/1/0 is the top) by an outside one "
-    "over WebSocket at URL (docs/live.md); in a virtual-time run, in lockstep.",
+    help="Replace a controller (area/L/I: an upper one, area/1/0 the top; cluster/K: cluster "
+    "K's, a building's lab K) by an outside one over WebSocket at URL (docs/live.md); in a "
+    "virtual-time run, in lockstep. cluster/K runs every cluster in this process (--workers 1).",
 )
 @click.option(
     "--scheduler",
@@ -126,6 +127,8 @@ def run(
     )
     out_dir = Path(out or loaded.results_dir)
     attachments = _attachments(loaded, live, host, base_port, controllers)
+    if workers is None and any(spec.startswith("cluster/") for spec in controllers):
+        workers = 1  # a cluster's controller is reached in this process (docs/live.md)
     watch, server = _dashboard(host, port, speed) if dashboard else (None, None)
     try:
         with _Progress(loaded.duration_s) as progress:

@@ -1,19 +1,29 @@
-"""Upper controllers replaced by outside processes over WebSocket (``emu run --controller
-area/1/0=ws://...``; the message schema is in docs/live.md).
+"""Controllers replaced by outside processes over WebSocket (``emu run --controller
+area/1/0=ws://...``, ``cluster/3=ws://...``; the message schema is in docs/live.md).
 
-The run is the client: at start it connects to each outside controller and says ``hello``;
-at every allocation instant of that controller it sends the ``reports`` (what each child is
-counted at, as the built-in controller would use them) and waits for the ``limits``, which it
-sends down the backbone as the built-in controller would. The wait freezes emulated time (it
-runs in the loop's executor: ``emu.kernel.clock``), so a virtual-time run goes in lockstep and
-stays deterministic: the same controller gives the same bytes. A paced run waits the same way,
-in real time.
+The run is the client: at start it connects to each outside controller and says ``hello``.
+
+- An upper controller (``area/L/I``): at every allocation instant the run sends the
+  ``reports`` (what each child is counted at, as the built-in controller would use them) and
+  waits for the ``limits``, which it sends down the backbone as the built-in controller would.
+  The wait runs in the upper loop's executor, which freezes emulated time
+  (``emu.kernel.clock``).
+- A bottom-layer controller (``cluster/K``: a cluster controller, or a building's lab server):
+  at every decision the run sends the ``reports`` of its houses (their states as the built-in
+  rule would use them) and waits for the ``commands``, a hold mask per house, which go out as
+  the built-in decision's would. The decision is one step of the firmware, so the wait blocks
+  the shard's loop inside it: nothing else happens at that instant in between. The shard must
+  be in this process (``Attached.world``: one worker, or a paced run).
+
+Either way a virtual-time run goes in lockstep and stays deterministic: the same controller
+gives the same bytes. A paced run waits the same way, in real time.
 
 A controller that answers garbage, does not answer within ``answer_timeout_s`` (wall), or
 closes the connection is lost: the connection is closed with the reason (code 1008, policy
-violation, for garbage), a ``controller`` event is recorded, and from then on the node sends
-no limits: its children keep their last ones, and a cluster controller below it falls back to
-its fail-safe share after ``failsafe.parent_timeout_periods`` (docs/faults.md).
+violation, for garbage), a ``controller`` event is recorded, and from then on an upper node
+sends no limits (its children keep their last ones, and a cluster controller below it falls
+back to its fail-safe share after ``failsafe.parent_timeout_periods``: docs/faults.md), while a
+bottom-layer node decides by its own rule again (``devices.algorithms.curtail``).
 """
 
 from __future__ import annotations
@@ -22,20 +32,23 @@ import asyncio
 import json
 import math
 import re
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from typing import Any
 
 import aiohttp
 
+from devices.algorithms import Curtailer, HouseState
 from devices.area_controller import AreaController
+from devices.building.server import LabServer
+from devices.cluster_controller import ClusterController
 from emu.live.threads import ServerThread
 from emu.run.attach import Attached, AttachError
 from emu.run.watch import Event
 
 VERSION = 1
-NODE = re.compile(r"^area/\d+/\d+$")
+NODE = re.compile(r"^(area/\d+/\d+|cluster/\d+)$")
 ANSWER_TIMEOUT_S = 10.0
 CONNECT_TIMEOUT_S = 5.0
 POLICY_VIOLATION = 1008  # RFC 6455: a message that violates the protocol
@@ -48,7 +61,10 @@ def parse_controllers(specs: Iterable[str]) -> dict[str, str]:
     for spec in specs:
         node, sep, url = spec.partition("=")
         if not sep or not NODE.match(node):
-            raise ValueError(f"{spec!r}: expected NODE=URL with NODE area/L/I (area/1/0: the top)")
+            raise ValueError(
+                f"{spec!r}: expected NODE=URL with NODE area/L/I (an upper controller; "
+                f"area/1/0: the top) or cluster/K (cluster K's controller, a building's lab K)"
+            )
         if not url.startswith(("ws://", "wss://", "http://", "https://")):
             raise ValueError(f"{spec!r}: the URL must be ws:// (or wss://)")
         if node in out:
@@ -62,8 +78,37 @@ def _w(value: float) -> float | None:
     return None if value == math.inf else value
 
 
+Bottom = ClusterController | LabServer  # the bottom layer's controllers
+Controller = AreaController | Bottom
+
+
+def hello_message(name: str, node: Controller) -> dict[str, Any]:
+    """What an outside controller is told once, when the run connects: what it replaces."""
+    hello: dict[str, Any] = {"type": "hello", "version": VERSION, "node": name}
+    if isinstance(node, AreaController):
+        hello.update(kind="area", layer=node.layer, children=node.children)
+        hello.update(period_s=node.period_s, offset_s=node.offset_s)
+    elif isinstance(node, ClusterController):
+        hello.update(kind="cluster", houses=node.houses, period_s=node.period_s)
+        hello.update(offset_s=node.superframe.slot_start(0, node.decision_slot))
+        hello.update(hold_idle=node.hold_idle, shed_order=node.shed_order, unheard=node.unheard)
+    else:
+        rooms = [""] * node.rooms
+        for room, room_name in node.meters.values():
+            rooms[room] = room_name
+        switches = [
+            {"station": s.station, "room": s.room, "priorities": list(s.priorities)}
+            for s in node.switches
+        ]
+        hello.update(kind="lab", server=node.name, houses=list(range(len(switches) + len(rooms))))
+        hello.update(switches=switches, rooms=rooms, hold_idle=node.hold_idle)
+        hello.update(shed_order="appliance")
+    return hello
+
+
 def reports_message(node: AreaController, counted: list[float]) -> dict[str, Any]:
-    """What a controller gets at an allocation instant: its limit and its children's reports."""
+    """What an upper controller gets at an allocation instant: its limit and its children's
+    reports."""
     return {
         "type": "reports",
         "node": node.name,
@@ -85,25 +130,70 @@ def reports_message(node: AreaController, counted: list[float]) -> dict[str, Any
     }
 
 
+def _now(node: Bottom) -> float:
+    return node.loop.time() if isinstance(node, LabServer) else node.radio.medium.loop.time()
+
+
+def houses_message(
+    name: str, node: Bottom, decision: int, states: list[HouseState], limit_w: float, rotation: int
+) -> dict[str, Any]:
+    """What a bottom-layer controller gets at a decision: its limit and its houses' states,
+    as the built-in rule (``devices.algorithms.curtail``) would take them; a cluster's also
+    say what each house consumes and whether it was ever heard (else it is estimated)."""
+    if isinstance(node, ClusterController):
+        consumed, heard = node.consumed, node.heard
+        houses = [
+            {
+                "house": s.house,
+                "demand_w": s.demand_w,
+                "loads_w": s.loads_w,
+                "demanded": s.demanded,
+                "consumed_w": consumed[s.house],
+                "heard": s.house in heard,
+            }
+            for s in states
+        ]
+    else:
+        houses = [
+            {"house": s.house, "demand_w": s.demand_w, "loads_w": s.loads_w, "demanded": s.demanded}
+            for s in states
+        ]
+    return {
+        "type": "reports",
+        "node": name,
+        "decision": decision,
+        "t_s": _now(node),
+        "limit_w": _w(limit_w),
+        "rotation": rotation,
+        "houses": houses,
+    }
+
+
 class Garbage(ValueError):
     """An answer that does not follow the protocol (the reason is the message)."""
 
 
-def parse_limits(text: Any, node: str, period: int, children: int) -> list[float]:
-    """The limits of a ``limits`` answer, or `Garbage` saying what is wrong with it."""
+def _answer(text: Any, kind: str, node: str, key: str, expected: int) -> dict[str, Any]:
+    """An answer of type ``kind`` for ``node`` and ``key`` = ``expected`` (the period or the
+    decision asked), as a JSON object, or `Garbage`."""
     if not isinstance(text, str):
         raise Garbage("expected a text message with a JSON object")
     try:
         answer = json.loads(text)
     except (ValueError, RecursionError):
         raise Garbage("not JSON") from None
-    if not isinstance(answer, dict) or answer.get("type") != "limits":
-        raise Garbage('expected {"type": "limits", ...}')
+    if not isinstance(answer, dict) or answer.get("type") != kind:
+        raise Garbage(f'expected {{"type": "{kind}", ...}}')
     if answer.get("node", node) != node:
-        raise Garbage(f"limits for {answer.get('node')!r}, not {node!r}")
-    if answer.get("period") != period or isinstance(answer.get("period"), bool):
-        raise Garbage(f"limits for period {answer.get('period')!r}, expected {period}")
-    limits = answer.get("limits_w")
+        raise Garbage(f"{kind} for {answer.get('node')!r}, not {node!r}")
+    if answer.get(key) != expected or isinstance(answer.get(key), bool):
+        raise Garbage(f"{kind} for {key} {answer.get(key)!r}, expected {expected}")
+    return answer
+
+
+def parse_limits(text: Any, node: str, period: int, children: int) -> list[float]:
+    """The limits of a ``limits`` answer, or `Garbage` saying what is wrong with it."""
+    limits = _answer(text, "limits", node, "period", period).get("limits_w")
     if not isinstance(limits, list) or len(limits) != children:
         raise Garbage(f"limits_w must be a list of {children} numbers")
     out = []
@@ -115,6 +205,39 @@ def parse_limits(text: Any, node: str, period: int, children: int) -> list[float
         else:
             out.append(float(w))
     return out
+
+
+def parse_masks(text: Any, node: str, decision: int, states: list[HouseState]) -> dict[int, int]:
+    """The hold masks of a ``commands`` answer (house -> mask, in the states' order), or
+    `Garbage` saying what is wrong with it."""
+    masks = _answer(text, "commands", node, "decision", decision).get("masks")
+    if not isinstance(masks, list) or len(masks) != len(states):
+        raise Garbage(f"masks must be a list of {len(states)} hold masks")
+    out = {}
+    for state, mask in zip(states, masks, strict=True):
+        loads = len(state.loads_w)
+        if type(mask) is not int or not 0 <= mask < 1 << loads:
+            raise Garbage(
+                f"masks: {mask!r} for house {state.house} is not a hold mask of its {loads} "
+                f"loads (an integer in [0, {1 << loads}))"
+            )
+        out[state.house] = mask
+    return out
+
+
+def _names(upper: dict[str, AreaController], world: Any) -> str:
+    """The nodes a run can have outside, for a message: the upper ones, and the clusters'
+    (every cluster is in the world when it is there)."""
+    names = list(upper)
+    if world is not None:
+        clusters = sorted(c.cluster for c in world.controllers)
+        if len(clusters) > 3 and clusters == list(range(len(clusters))):
+            names.append(f"cluster/0 .. cluster/{len(clusters) - 1}")
+        else:
+            names += [f"cluster/{k}" for k in clusters]
+    else:
+        names.append("cluster/K with --workers 1")
+    return ", ".join(names)
 
 
 @dataclass
@@ -129,21 +252,18 @@ class _Link:
 
 
 class ExternalControllers:
-    """An attachment: the named upper controllers allocate from outside."""
+    """An attachment: the named controllers decide from outside."""
 
     def __init__(self, targets: dict[str, str], answer_timeout_s: float = ANSWER_TIMEOUT_S):
         self.links = {node: _Link(node, url) for node, url in targets.items()}
         self.answer_timeout_s = answer_timeout_s
         self.client = ServerThread(name="emu-controllers")  # a loop thread serving nothing
         self.session: aiohttp.ClientSession | None = None
-        self.record = lambda event: None
+        self.record: Callable[[Event], None] = lambda event: None
+        self.hooked: list[Controller] = []
 
     def attach(self, run: Attached) -> None:
-        nodes = {n.name: n for n in run.upper.nodes} if run.upper is not None else {}
-        for name in self.links:
-            if name not in nodes:
-                known = ", ".join(nodes) or "none: one cluster has no layer above it"
-                raise AttachError(f"--controller: no controller {name} (the run has {known})")
+        nodes = self._nodes(run)
         self.record = run.record
         self.client.start(lambda: [])
         try:
@@ -152,9 +272,47 @@ class ExternalControllers:
             self.detach()
             raise AttachError(f"--controller: {error}") from None
         for name, link in self.links.items():
-            nodes[name].allocator = self._allocator(link)
+            node = nodes[name]
+            if isinstance(node, AreaController):
+                node.allocator = self._allocator(link)
+            else:
+                node.curtailer = self._curtailer(link, node)
+            self.hooked.append(node)
 
-    async def _connect_all(self, nodes: dict[str, AreaController]) -> None:
+    def _nodes(self, run: Attached) -> dict[str, Controller]:
+        """The nodes named, found in the run and able to take outside decisions."""
+        upper = {n.name: n for n in run.upper.nodes} if run.upper is not None else {}
+        world = run.world
+        bottom = {f"cluster/{c.cluster}": c for c in world.controllers} if world else {}
+        out: dict[str, Controller] = {}
+        for name in self.links:
+            node = upper.get(name) or bottom.get(name)
+            if node is None and name.startswith("cluster/") and world is None:
+                raise AttachError(
+                    f"--controller {name}: the clusters run in worker processes, out of the "
+                    f"run's reach; a cluster's controller can be outside only when every "
+                    f"cluster runs in this process: use --workers 1"
+                )
+            if node is None:
+                raise AttachError(
+                    f"--controller: no controller {name} (the run has {_names(upper, world)})"
+                )
+            if isinstance(node, ClusterController) and node.algorithm != "baseline":
+                raise AttachError(
+                    f"--controller {name}: the iterative algorithm answers each house in the "
+                    f"slot after its report, from a cut kept up to date report by report; "
+                    f"only the baseline's one decision per cycle can be taken outside "
+                    f"(topology.algorithm: baseline)"
+                )
+            if isinstance(node, LabServer) and not node.control:
+                raise AttachError(
+                    f"--controller {name}: the lab's server does not control "
+                    f"(building.control: false): it takes no decision"
+                )
+            out[name] = node
+        return out
+
+    async def _connect_all(self, nodes: dict[str, Controller]) -> None:
         self.session = aiohttp.ClientSession()
         for name, link in self.links.items():
             try:
@@ -166,53 +324,70 @@ class ExternalControllers:
                 raise OSError(
                     f"cannot reach the controller of {name} at {link.url}: {error}"
                 ) from None
-            node = nodes[name]
-            await link.ws.send_json(
-                {
-                    "type": "hello",
-                    "version": VERSION,
-                    "node": name,
-                    "layer": node.layer,
-                    "children": node.children,
-                    "period_s": node.period_s,
-                    "offset_s": node.offset_s,
-                }
+            await link.ws.send_json(hello_message(name, nodes[name]))
+
+    def _lost(self, link: _Link, t: float, reason: str, consequence: str) -> None:
+        link.lost = reason
+        self.record(
+            Event(
+                t,
+                "controller",
+                f"the outside controller of {link.node} is lost ({reason}): {consequence}",
+                {"node": link.node, "url": link.url, "reason": reason},
             )
+        )
 
     def _allocator(self, link: _Link):
         async def allocate(node: AreaController, counted: list[float]) -> list[float] | None:
             if link.lost is not None:
                 return None
             message = reports_message(node, counted)
+            children = len(node.children)
+
+            def parse(text: Any) -> list[float]:
+                return parse_limits(text, link.node, message["period"], children)
+
             loop = asyncio.get_running_loop()
             # In the executor: emulated time stands still until the answer (lockstep).
-            answer = await loop.run_in_executor(None, self._exchange, link, message)
+            answer = await loop.run_in_executor(None, self._exchange, link, message, parse)
             if isinstance(answer, str):
-                link.lost = answer
-                self.record(
-                    Event(
-                        node.loop.time(),
-                        "controller",
-                        f"the outside controller of {link.node} is lost ({answer}): its "
-                        f"children keep their last limits",
-                        {"node": link.node, "url": link.url, "reason": answer},
-                    )
-                )
+                self._lost(link, node.loop.time(), answer, "its children keep their last limits")
                 return None
             return answer
 
         return allocate
 
-    def _exchange(self, link: _Link, message: dict[str, Any]) -> list[float] | str:
-        """(In an executor thread.) The limits, or why the controller is lost."""
-        future = self.client.call(self._ask(link, message))
+    def _curtailer(self, link: _Link, node: Bottom) -> Curtailer:
+        def decide(
+            decision: int, states: list[HouseState], limit_w: float, rotation: int
+        ) -> dict[int, int] | None:
+            if link.lost is not None:
+                return None
+            message = houses_message(link.node, node, decision, states, limit_w, rotation)
+
+            def parse(text: Any) -> dict[int, int]:
+                return parse_masks(text, link.node, decision, states)
+
+            # Here, on the shard's loop, inside the firmware's decision: it blocks the loop,
+            # so the decision is one step, as the built-in one (lockstep).
+            answer = self._exchange(link, message, parse)
+            if isinstance(answer, str):
+                self._lost(link, _now(node), answer, "it decides by its own rule again")
+                return None
+            return answer
+
+        return decide
+
+    def _exchange(self, link: _Link, message: dict[str, Any], parse: Callable[[Any], Any]) -> Any:
+        """(Off the client thread.) The parsed answer, or why the controller is lost (a str)."""
+        future = self.client.call(self._ask(link, message, parse))
         try:
             return future.result(self.answer_timeout_s + CONNECT_TIMEOUT_S)
         except FutureTimeout:
             future.cancel()
             return f"no answer within {self.answer_timeout_s:g} s"
 
-    async def _ask(self, link: _Link, message: dict[str, Any]) -> list[float] | str:
+    async def _ask(self, link: _Link, message: dict[str, Any], parse: Callable[[Any], Any]) -> Any:
         ws = link.ws
         assert ws is not None
         try:
@@ -227,19 +402,20 @@ class ExternalControllers:
                           aiohttp.WSMsgType.CLOSED, aiohttp.WSMsgType.ERROR):  # fmt: skip
             return f"the controller closed the connection (code {ws.close_code})"
         try:
-            limits = parse_limits(
-                reply.data if reply.type == aiohttp.WSMsgType.TEXT else None,
-                link.node,
-                message["period"],
-                len(message["children"]),
-            )
+            answer = parse(reply.data if reply.type == aiohttp.WSMsgType.TEXT else None)
         except Garbage as error:
             await ws.close(code=POLICY_VIOLATION, message=str(error)[:120].encode())
             return f"garbage: {error}"
         link.exchanges += 1
-        return limits
+        return answer
 
     def detach(self) -> None:
+        for node in self.hooked:  # the nodes decide by their own rules again
+            if isinstance(node, AreaController):
+                node.allocator = None
+            else:
+                node.curtailer = None
+        self.hooked = []
         if self.client.thread.is_alive():
             self.client.call(self._close()).result(10)
             self.client.stop(linger_s=0.0)

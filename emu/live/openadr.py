@@ -167,7 +167,7 @@ class OpenAdrVen:
     # -- the attachment -------------------------------------------------------------------
 
     def attach(self, run: Attached) -> None:
-        if run.loop is None or run.world is None:
+        if run.speed is None or run.loop is None or run.world is None:
             raise AttachError(
                 "openadr: the VEN follows a VTN's wall-clock events, so it needs a paced run "
                 "(emu run --live, or --speed X)"

@@ -55,7 +55,7 @@ class LiveSwitches:
     # -- the attachment -------------------------------------------------------------------
 
     def attach(self, run: Attached) -> None:
-        if run.world is None or run.loop is None:
+        if run.speed is None or run.world is None or run.loop is None:
             raise AttachError("switches are served on HTTP only in a paced run (--live)")
         self.switches = list(getattr(run.world, "switches", []))
         self.loop, self.record = run.loop, run.record

@@ -3,10 +3,11 @@ switches on HTTP), controllers replaced by outside processes, a utility's VTN at
 
 An `Attachment` is handed the run's parts once they are built (`Attached`) and told when
 the run is over (`detach`, before the loops close). It may change the run only through what
-it is given: the paced shard's world (its devices take outside requests on the run's loop),
-the upper layers (a controller's allocation taken from outside), the supply plan (a limit
-from outside), and ``record`` for the events it makes, which the run writes to
-``events.jsonl`` and tells its live view.
+it is given: the shard's world when it is in this process (its devices take outside
+requests on the run's loop, its controllers' decisions may come from outside), the upper
+layers (a controller's allocation taken from outside), the supply plan (a limit from
+outside), and ``record`` for the events it makes, which the run writes to ``events.jsonl``
+and tells its live view.
 """
 
 from __future__ import annotations
@@ -33,10 +34,11 @@ class AttachError(RuntimeError):
 class Attached:
     """A run's parts, as an attachment gets them.
 
-    ``world`` and ``loop``: the shard of a paced run (its only one: a paced run has one
-    worker), None in a virtual-time run, whose shards may be in other processes. ``upper``:
-    the layers above the clusters (None with one cluster). ``record(event)``: called on the
-    run's thread (the loop's callbacks, or the upper layers'), never from another."""
+    ``world`` and ``loop``: the run's one shard when every cluster runs in this process (a
+    paced run, or one worker), else None (shards in worker processes). ``speed`` None: not
+    paced (what needs the wall clock refuses it). ``upper``: the layers above the clusters
+    (None with one cluster). ``record(event)``: called on the run's thread (the loop's
+    callbacks, or the upper layers'), never from another."""
 
     scenario: Scenario
     results: Path

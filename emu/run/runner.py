@@ -272,13 +272,13 @@ class _Run:
             self.watcher.started(relayed, self.local.world.period_s)
             if self.speed is not None:
                 self._tick(self.watcher.tick_interval_s())
-        paced = self.speed is not None
+        here = not self.remotes  # every cluster in this process: its world can be reached
         parts = Attached(
             scenario,
             self.results.path,
             self.speed,
-            self.local.world if paced else None,
-            self.local.loop if paced else None,
+            self.local.world if here else None,
+            self.local.loop if here else None,
             self.upper,
             self.supply,
             self._record,
