@@ -63,6 +63,13 @@ def test_ctrl_c_stops_a_live_run_and_closes_its_switches(tmp_path):
         (["--controller", "area/1/0"], "expected NODE=URL"),
         (["--controller", "area/1/0=ftp://x"], "must be ws://"),
         (["--controller", "area/9/9=ws://127.0.0.1:9/"], "no controller area/9/9"),
+        (["--controller", "cluster/x=ws://127.0.0.1:9/"], "or cluster/K"),
+        (
+            ["--controller", "cluster/2=ws://127.0.0.1:9/"],  # (one worker: every cluster here)
+            "no controller cluster/2 (the run has area/1/0, cluster/0, cluster/1)",
+        ),
+        (["--workers", "2", "--controller", "cluster/0=ws://x/"], "use --workers 1"),
+        (["--controller", "cluster/1=ws://127.0.0.1:9/"], "cannot reach the controller of"),
     ],
 )
 def test_bad_controller_options_are_refused(tmp_path, args, message):

@@ -1,15 +1,18 @@
 """Outside controllers over WebSocket (docs/live.md): the protocol's messages, the example
-controller in lockstep giving the built-in controller's bytes, and a controller that sends
-garbage or dies: closed with a reason, recorded, its children on their last limits and then
-their fail-safe share."""
+controllers in lockstep giving the built-in controllers' bytes (at the top, at every cluster,
+at every lab server), and a controller that sends garbage or dies: closed with a reason,
+recorded, an upper node's children on their last limits and then their fail-safe share, a
+cluster back on the built-in rule."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -17,7 +20,13 @@ from aiohttp import WSMsgType, web
 from hypothesis import given
 from hypothesis import strategies as st
 
-from emu.live.controller import ExternalControllers, Garbage, parse_controllers, parse_limits
+from emu.live.controller import (
+    ExternalControllers,
+    Garbage,
+    parse_controllers,
+    parse_limits,
+    parse_masks,
+)
 from emu.live.threads import ServerThread
 from emu.record.results import read_table
 from emu.run import run_scenario
@@ -27,15 +36,22 @@ from emu.scenario.faults import safe_share_w_per_house
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tools"))
+from curtailment_controller import curtail as example_curtail  # noqa: E402
 from least_squares_controller import allocate as example_allocate  # noqa: E402
 
-from devices.algorithms import allocate  # noqa: E402
+from devices.algorithms import HouseState, allocate, curtail  # noqa: E402
 
 
 def test_controller_specs_are_checked():
-    assert parse_controllers(["area/1/0=ws://127.0.0.1:9/"]) == {"area/1/0": "ws://127.0.0.1:9/"}
-    for bad in ["area/1/0", "top=ws://x/", "area/1/0=ftp://x/", "controller/0=ws://x/"]:
-        with pytest.raises(ValueError):
+    assert parse_controllers(["area/1/0=ws://127.0.0.1:9/", "cluster/12=ws://127.0.0.1:8/"]) == {
+        "area/1/0": "ws://127.0.0.1:9/",
+        "cluster/12": "ws://127.0.0.1:8/",
+    }
+    for bad in [
+        "area/1/0", "top=ws://x/", "area/1/0=ftp://x/", "controller/0=ws://x/", "cluster/=ws://x/",
+        "cluster/a=ws://x/", "lab/0=ws://x/", "cluster/1/2=ws://x/",
+    ]:  # fmt: skip
+        with pytest.raises(ValueError, match="area/L/I .* or cluster/K|ws://"):
             parse_controllers([bad])
     with pytest.raises(ValueError, match="twice"):
         parse_controllers(["area/1/0=ws://a/", "area/1/0=ws://b/"])
@@ -48,6 +64,47 @@ def test_controller_specs_are_checked():
 def test_the_example_allocation_is_the_built_in_one_bit_for_bit(counted, limit):
     built_in = allocate(counted, math.inf if limit is None else limit)
     assert [math.inf if w is None else w for w in example_allocate(counted, limit)] == built_in
+
+
+@st.composite
+def houses(draw):
+    """A cluster's states as the run sends them: any loads (some idle), any demand."""
+    out = []
+    for h in range(draw(st.integers(0, 9))):
+        k = draw(st.integers(0, 6))
+        power = st.sampled_from([0, 60, 100, 1000]) | st.floats(0, 5000) | st.integers(0, 3000)
+        loads = draw(st.lists(power, min_size=k, max_size=k))
+        demanded = draw(st.lists(st.booleans(), min_size=k, max_size=k))
+        other = draw(st.sampled_from([0, 250]) | st.floats(0, 4000))
+        demand = other + sum(w for w, d in zip(loads, demanded, strict=True) if d)
+        out.append(HouseState(3 * h + 1, demand, tuple(loads), tuple(demanded)))
+    return out
+
+
+@given(
+    states=houses(),
+    fraction=st.floats(0, 1.1) | st.none(),
+    rotation=st.integers(0, 100),
+    hold_idle=st.booleans(),
+    order=st.sampled_from(["appliance", "house"]),
+)
+def test_the_example_curtailment_is_the_built_in_one_bit_for_bit(
+    states, fraction, rotation, hold_idle, order
+):
+    """tools/curtailment_controller.py, written from the paper's rule, not from the code,
+    gives every mask `devices.algorithms.curtail` gives, from the message the run sends."""
+    total = sum(s.demand_w for s in states)
+    limit = math.inf if fraction is None else fraction * total
+    built_in = curtail(states, limit, rotation=rotation, hold_idle=hold_idle, order=order)
+    wire = [
+        {"house": s.house, "demand_w": s.demand_w, "loads_w": s.loads_w, "demanded": s.demanded}
+        for s in states
+    ]
+    wire = json.loads(json.dumps(wire))  # as it crosses
+    masks = example_curtail(
+        wire, None if fraction is None else limit, rotation, hold_idle, order == "house"
+    )
+    assert masks == list(built_in.masks.values())
 
 
 @pytest.mark.parametrize(
@@ -78,6 +135,46 @@ def test_a_good_answer_is_its_limits():
     assert parse_limits(text, "area/1/0", 3, 2) == [1.5, math.inf]
 
 
+STATES = [HouseState(4, 900.0, (100.0, 200.0), (True, False)), HouseState(7, 50.0)]
+
+
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ("nope", "not JSON"),
+        ('{"type": "limits", "decision": 3, "masks": [0, 0]}', '"type": "commands"'),
+        ('{"type": "commands", "node": "cluster/2", "decision": 3, "masks": [0, 0]}', "cluster/2"),
+        ('{"type": "commands", "decision": 4, "masks": [0, 0]}', "decision 4, expected 3"),
+        ('{"type": "commands", "period": 3, "masks": [0, 0]}', "decision None"),
+        ('{"type": "commands", "decision": 3, "masks": [0]}', "a list of 2 hold masks"),
+        ('{"type": "commands", "decision": 3, "masks": {"4": 0}}', "a list of 2"),
+        ('{"type": "commands", "decision": 3, "masks": [4, 0]}', r"4 for house 4 .* \[0, 4\)"),
+        ('{"type": "commands", "decision": 3, "masks": [3, 1]}', r"1 for house 7 .* 0 loads"),
+        ('{"type": "commands", "decision": 3, "masks": [-1, 0]}', "-1"),
+        ('{"type": "commands", "decision": 3, "masks": [1.0, 0]}', "1.0"),
+        ('{"type": "commands", "decision": 3, "masks": [true, 0]}', "True"),
+        ('{"type": "commands", "decision": 3, "masks": [null, 0]}', "None"),
+    ],
+)
+def test_garbage_commands_are_named(text, reason):
+    with pytest.raises(Garbage, match=reason):
+        parse_masks(text, "cluster/1", 3, STATES)
+
+
+def test_good_commands_are_masks_by_house():
+    text = '{"type": "commands", "node": "cluster/1", "decision": 3, "masks": [3, 0]}'
+    assert parse_masks(text, "cluster/1", 3, STATES) == {4: 3, 7: 0}
+
+
+@given(st.text(max_size=200))
+def test_any_text_is_masks_or_garbage(text):
+    try:
+        masks = parse_masks(text, "cluster/1", 0, STATES)
+    except Garbage:
+        return
+    assert set(masks) == {4, 7} and 0 <= masks[4] < 4 and masks[7] == 0
+
+
 @given(st.text(max_size=200))
 def test_any_text_is_limits_or_garbage(text):
     try:
@@ -98,13 +195,31 @@ TWO_LAYERS = {
 }
 
 
-class ScriptedController:
-    """An outside controller in a thread: answers ``good`` reports correctly, then does
-    ``then`` ("garbage": a message that is not JSON; "die": drops the connection; "silent":
-    answers nothing more)."""
+def least_squares(m: dict, hello: dict) -> dict:
+    """An upper controller's right answer (the example's)."""
+    limits = example_allocate([c["counted_w"] for c in m["children"]], m["limit_w"])
+    return {"type": "limits", "period": m["period"], "limits_w": limits}
 
-    def __init__(self, good: int, then: str) -> None:
-        self.good, self.then = good, then
+
+def curtailment(m: dict, hello: dict) -> dict:
+    """A bottom-layer controller's right answer (the example's)."""
+    by_house = hello["shed_order"] == "house"
+    masks = example_curtail(m["houses"], m["limit_w"], m["rotation"], hello["hold_idle"], by_house)
+    return {"type": "commands", "decision": m["decision"], "masks": masks}
+
+
+def release_all(m: dict, hello: dict) -> dict:
+    """A bottom-layer controller that holds nothing off."""
+    return {"type": "commands", "decision": m["decision"], "masks": [0] * len(m["houses"])}
+
+
+class ScriptedController:
+    """An outside controller in a thread: answers ``good`` reports by ``answer``, then does
+    ``then`` ("garbage": a message that is not JSON; "bad mask": a mask beyond a house's
+    loads; "die": drops the connection; "silent": answers nothing more)."""
+
+    def __init__(self, good: int, then: str, answer=least_squares) -> None:
+        self.good, self.then, self.answer = good, then, answer
         self.answered = 0
         self.closed: tuple[int | None, str] | None = None
         self.hello: dict | None = None
@@ -132,9 +247,14 @@ class ScriptedController:
                     return ws
                 if self.then == "garbage":
                     await ws.send_str("garbage, not JSON")
+                if self.then == "bad mask":
+                    masks = [0] * len(m["houses"])
+                    masks[-1] = 1 << len(m["houses"][-1]["loads_w"])
+                    await ws.send_json(
+                        {"type": "commands", "decision": m["decision"], "masks": masks}
+                    )
                 continue  # "silent": no answer
-            limits = example_allocate([c["counted_w"] for c in m["children"]], m["limit_w"])
-            await ws.send_json({"type": "limits", "period": m["period"], "limits_w": limits})
+            await ws.send_json(self.answer(m, self.hello))
             self.answered += 1
         return ws
 
@@ -182,6 +302,115 @@ def test_a_lost_controller_is_survived_with_the_last_limits_then_the_fail_safe(t
     assert len(late) and (late["limit_w"].round(6) == round(safe, 6)).all()
 
 
+@pytest.fixture(scope="module")
+def two_layers_built_in(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("two-layers") / "built-in"
+    run_scenario(scenario_from_dict(TWO_LAYERS), out, workers=1)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("then", ["garbage", "bad mask", "die", "silent"])
+def test_a_lost_cluster_controller_is_survived_by_the_built_in_rule(
+    tmp_path, two_layers_built_in, then
+):
+    """A cluster's outside controller answers right five times, then fails: the connection
+    is closed with the reason, the loss is recorded, and the cluster decides by its built-in
+    rule from that very decision on, so the run is the built-in run's bytes (events.jsonl
+    aside): neither the last masks kept nor a cycle without commands would give them."""
+    fake = ScriptedController(good=5, then=then, answer=curtailment)
+    try:
+        external = ExternalControllers({"cluster/1": fake.url}, answer_timeout_s=1.0)
+        out = tmp_path / then
+        outcome = run_scenario(scenario_from_dict(TWO_LAYERS), out, attachments=[external])
+    finally:
+        fake.server.stop(linger_s=0.0)
+    assert outcome.summary["emulated_s"] == 120.0 and not outcome.interrupted
+    hello = fake.hello
+    assert hello is not None and hello["kind"] == "cluster" and len(hello["houses"]) == 30
+    assert fake.answered == external.links["cluster/1"].exchanges == 5
+    (event,) = _events(out)
+    assert event["kind"] == "controller" and event["data"]["node"] == "cluster/1"
+    assert "its own rule" in event["text"]
+    reason = event["data"]["reason"]
+    if then == "garbage":
+        assert reason == "garbage: not JSON" and fake.closed == (1008, "not JSON")
+    elif then == "bad mask":
+        assert reason.startswith("garbage: masks: ") and "is not a hold mask" in reason
+        assert fake.closed is not None and fake.closed[0] == 1008
+        assert reason.startswith(f"garbage: {fake.closed[1]}")  # the reason, cut short
+    elif then == "silent":
+        assert reason == "no answer within 1 s" and fake.closed == (1008, "no answer in time")
+    else:
+        assert "closed the connection" in reason
+    assert event["t_s"] == pytest.approx(hello["offset_s"] + 5 * hello["period_s"])
+    _same_bytes(two_layers_built_in, out, but=("events.jsonl",))
+
+
+@pytest.mark.slow
+def test_an_outside_cluster_controller_is_obeyed(tmp_path, two_layers_built_in):
+    """A controller that holds nothing off at cluster 1: its houses consume all they demand,
+    and only its; with the built-in rule they are curtailed."""
+    fake = ScriptedController(good=10**9, then="die", answer=release_all)
+    try:
+        external = ExternalControllers({"cluster/1": fake.url})
+        run_scenario(scenario_from_dict(TWO_LAYERS), tmp_path / "o", attachments=[external])
+    finally:
+        fake.server.stop(linger_s=0.0)
+    assert fake.answered > 100 and external.links["cluster/1"].lost is None
+    outside = read_table(tmp_path / "o" / "power").to_pandas()
+    built_in = read_table(two_layers_built_in / "power").to_pandas()
+
+    def curtailed(power, cluster):
+        rows = power[power["cluster"] == cluster]
+        return (rows["demand_w"] - rows["consumed_w"]).sum()
+
+    assert curtailed(outside, 1) == 0 and curtailed(built_in, 1) > 0
+    assert curtailed(outside, 0) > 0 and curtailed(outside, 2) > 0
+
+
+@pytest.mark.slow
+def test_an_outside_cluster_controller_in_a_paced_run_answers_in_real_time(tmp_path):
+    scenario = scenario_from_dict({**TWO_LAYERS, "duration_s": 10.0})
+    fake = ScriptedController(good=10**9, then="die", answer=curtailment)
+    try:
+        external = ExternalControllers({"cluster/2": fake.url})
+        outcome = run_scenario(scenario, tmp_path / "p", speed=10.0, attachments=[external])
+    finally:
+        fake.server.stop(linger_s=0.0)
+    assert outcome.summary["emulated_s"] == 10.0
+    assert fake.answered >= 5 and external.links["cluster/2"].lost is None
+    assert not (tmp_path / "p" / "events.jsonl").exists()
+
+
+@pytest.mark.parametrize(
+    "overrides, workers, node, message",
+    [
+        ({}, 2, "cluster/0", "the clusters run in worker processes.*use --workers 1"),
+        ({}, 1, "cluster/4", r"no controller cluster/4 \(the run has area/1/0, cluster/0 .. cluster/3\)"),
+        ({"topology": {**TWO_LAYERS["topology"], "algorithm": "iterative"}}, 1, "cluster/0",
+         "the iterative algorithm .* only the baseline"),
+        ({"topology": {"kind": "centralized"}}, 1, "area/1/0", r"no controller area/1/0 \(the run has cluster/0\)"),
+    ],
+)  # fmt: skip
+def test_a_node_out_of_reach_is_refused_before_the_run(tmp_path, overrides, workers, node, message):
+    scenario = scenario_from_dict({**TWO_LAYERS, "duration_s": 2.0, **overrides})
+    external = ExternalControllers({node: "ws://127.0.0.1:9/"})  # never reached
+    with pytest.raises(AttachError, match=message):
+        run_scenario(scenario, tmp_path / "x", attachments=[external], workers=workers)
+    assert not external.client.thread.is_alive()
+
+
+def test_a_lab_server_that_does_not_control_is_refused(tmp_path):
+    scenario = with_overrides(
+        load_scenario(ROOT / "scenarios" / "green_building_peak_uncontrolled.yaml"),
+        {"duration_s": 2.0},
+    )
+    external = ExternalControllers({"cluster/0": "ws://127.0.0.1:9/"})
+    with pytest.raises(AttachError, match="does not control"):
+        run_scenario(scenario, tmp_path / "x", attachments=[external])
+
+
 def test_an_unreachable_controller_stops_the_run_before_it_starts(tmp_path):
     server = ServerThread()
     (port,) = server.start(lambda: [(web.Application(), 0)])
@@ -198,36 +427,98 @@ def test_an_unreachable_controller_stops_the_run_before_it_starts(tmp_path):
     assert threading.active_count() < 50  # nothing piles up
 
 
-@pytest.mark.slow
-def test_the_example_controller_in_lockstep_gives_the_built_in_bytes(tmp_path):
-    """tools/least_squares_controller.py, a process of its own, at the top of the three-layer
-    network for 300 s: the same bytes as the built-in controller, file by file."""
-    scenario = with_overrides(
-        load_scenario(ROOT / "scenarios" / "three_layers.yaml"), {"duration_s": 300.0}
-    )
+THREE_LAYERS = {"duration_s": 300.0}
+
+
+@contextlib.contextmanager
+def example(tool: str) -> Iterator[str]:
+    """One of the example controllers of tools/, a process of its own: its URL."""
     process = subprocess.Popen(
-        [sys.executable, str(ROOT / "tools" / "least_squares_controller.py"), "--port", "0"],
+        [sys.executable, str(ROOT / "tools" / tool), "--port", "0"],
         stdout=subprocess.PIPE,
         text=True,
     )
     try:
-        line = process.stdout.readline()  # type: ignore[union-attr]
-        url = line.split()[-1]
+        url = process.stdout.readline().split()[-1]  # type: ignore[union-attr]
         assert url.startswith("ws://127.0.0.1:")
-        external = ExternalControllers({"area/1/0": url})
-        run_scenario(scenario, tmp_path / "outside", attachments=[external])
-        assert external.links["area/1/0"].exchanges > 0
-        assert external.links["area/1/0"].lost is None
+        yield url
     finally:
         process.terminate()
         process.wait(10)
-    run_scenario(scenario, tmp_path / "built-in")
+
+
+@pytest.fixture(scope="module")
+def three_layers_built_in(tmp_path_factory) -> Path:
+    """The three-layer network's 300 s, every controller built in."""
+    out = tmp_path_factory.mktemp("three-layers") / "built-in"
+    scenario = with_overrides(load_scenario(ROOT / "scenarios" / "three_layers.yaml"), THREE_LAYERS)
+    run_scenario(scenario, out)
+    return out
+
+
+@pytest.mark.slow
+def test_the_example_controller_in_lockstep_gives_the_built_in_bytes(
+    tmp_path, three_layers_built_in
+):
+    """tools/least_squares_controller.py, a process of its own, at the top of the three-layer
+    network for 300 s: the same bytes as the built-in controller, file by file."""
+    scenario = with_overrides(load_scenario(ROOT / "scenarios" / "three_layers.yaml"), THREE_LAYERS)
+    with example("least_squares_controller.py") as url:
+        external = ExternalControllers({"area/1/0": url})
+        run_scenario(scenario, tmp_path / "outside", attachments=[external])
+    assert external.links["area/1/0"].exchanges > 0
+    assert external.links["area/1/0"].lost is None
+    _same_bytes(three_layers_built_in, tmp_path / "outside")
+
+
+@pytest.mark.slow
+def test_every_controller_outside_in_lockstep_gives_the_built_in_bytes(
+    tmp_path, three_layers_built_in
+):
+    """Every controller of the three-layer network outside for 300 s, in one worker: the top
+    and the middle layer's four by tools/least_squares_controller.py, the 16 clusters' by
+    tools/curtailment_controller.py (each a process of its own). Every decision of the run
+    then comes from outside, and the results are the built-in controllers' bytes."""
+    scenario = with_overrides(load_scenario(ROOT / "scenarios" / "three_layers.yaml"), THREE_LAYERS)
+    with (
+        example("least_squares_controller.py") as upper,
+        example("curtailment_controller.py") as bottom,
+    ):
+        targets = {"area/1/0": upper, **{f"area/2/{i}": upper for i in range(4)}}
+        targets.update({f"cluster/{k}": bottom for k in range(16)})
+        external = ExternalControllers(targets)
+        run_scenario(scenario, tmp_path / "outside", attachments=[external], workers=1)
+    for name, link in external.links.items():
+        assert link.lost is None, name
+    # one decision per cycle (12.0 s for 312 houses), each answered: 25 in 300 s
+    assert all(external.links[f"cluster/{k}"].exchanges == 25 for k in range(16))
+    assert external.links["area/2/3"].exchanges == external.links["area/1/0"].exchanges > 20
+    _same_bytes(three_layers_built_in, tmp_path / "outside")
+
+
+@pytest.mark.slow
+def test_every_lab_server_outside_in_lockstep_gives_the_built_in_bytes(tmp_path):
+    """The afternoon building with its four lab servers' decisions taken outside (each
+    reading, each new limit) by tools/curtailment_controller.py: the built-in bytes."""
+    scenario = with_overrides(
+        load_scenario(ROOT / "scenarios" / "green_building_peak.yaml"), {"duration_s": 2700.0}
+    )
+    with example("curtailment_controller.py") as url:
+        external = ExternalControllers({f"cluster/{k}": url for k in range(4)})
+        run_scenario(scenario, tmp_path / "outside", attachments=[external])
+    built_in = run_scenario(scenario, tmp_path / "built-in")
+    assert built_in.summary["curtailed_kwh"] > 0  # the servers did switch ports off
+    decisions = sum(link.exchanges for link in external.links.values())
+    assert decisions > built_in.summary["readings_received"] / 2
+    assert all(link.lost is None for link in external.links.values())
     _same_bytes(tmp_path / "built-in", tmp_path / "outside")
 
 
-def _same_bytes(a: Path, b: Path) -> None:
+def _same_bytes(a: Path, b: Path, but: tuple[str, ...] = ()) -> None:
+    """Every file the same but ``but`` (and summary.json's wall_s)."""
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
-    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    others = sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file() and p.name not in but)
+    assert files == others
     assert len(files) > 3
     for name in files:
         if name == Path("summary.json"):
