@@ -497,6 +497,27 @@ def test_every_controller_outside_in_lockstep_gives_the_built_in_bytes(
 
 
 @pytest.mark.slow
+def test_the_example_curtailment_follows_the_clusters_settings(tmp_path):
+    """The other settings the hello names (house shed order, no idle load held, unheard
+    houses ignored, a command to every house every cycle) at every cluster: the same bytes."""
+    topology = {
+        "shed_order": "house",
+        "hold_idle": False,
+        "unheard": "ignore",
+        "downlink": "always",
+    }
+    scenario = scenario_from_dict(
+        {**TWO_LAYERS, "topology": {**TWO_LAYERS["topology"], **topology}}
+    )
+    with example("curtailment_controller.py") as url:
+        external = ExternalControllers({f"cluster/{k}": url for k in range(4)})
+        run_scenario(scenario, tmp_path / "outside", attachments=[external])
+    assert all(link.exchanges > 100 and link.lost is None for link in external.links.values())
+    run_scenario(scenario, tmp_path / "built-in")
+    _same_bytes(tmp_path / "built-in", tmp_path / "outside")
+
+
+@pytest.mark.slow
 def test_every_lab_server_outside_in_lockstep_gives_the_built_in_bytes(tmp_path):
     """The afternoon building with its four lab servers' decisions taken outside (each
     reading, each new limit) by tools/curtailment_controller.py: the built-in bytes."""
