@@ -205,7 +205,8 @@ def ppdu_bits(psdu_len: int, cfg: PhyConfig) -> int:
     shr = 8 * cfg.preamble_octets + 16
     if cfg.fec == "none":
         return shr + 16 + 8 * psdu_len
-    return shr + 32 * _coded_layout(psdu_len)[0]
+    layout = _LAYOUT[psdu_len] if 0 <= psdu_len <= MAX_PSDU else _coded_layout(psdu_len)
+    return shr + 32 * layout[0]
 
 
 # -- encoder --------------------------------------------------------------------------------

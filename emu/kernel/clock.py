@@ -331,9 +331,28 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         else:
             for _ in range(len(ready)):
                 handle = popleft()
-                if not handle._cancelled:
-                    handle._run()
+                if handle._cancelled:
+                    continue
+                # Handle._run inlined (a Python call less per callback, on the hot path).
+                try:
+                    handle._context.run(handle._callback, *handle._args)
+                except (SystemExit, KeyboardInterrupt):
+                    raise
+                except BaseException as exc:
+                    self._callback_failed(handle, exc)
         handle = None  # break the cycle if a callback raised
+
+    def _callback_failed(self, handle: asyncio.Handle, exc: BaseException) -> None:
+        """What `asyncio.Handle._run` does when its callback raises: tell the exception
+        handler."""
+        context = {
+            "message": f"Exception in callback {handle!r}",
+            "exception": exc,
+            "handle": handle,
+        }
+        if handle._source_traceback:
+            context["source_traceback"] = handle._source_traceback
+        self.call_exception_handler(context)
 
     def _purge_cancelled(self) -> None:
         kept = []

@@ -171,6 +171,11 @@ class ParkedStream:
         bits.state = moved  # (advance forgets a buffered 32-bit half: the copy's, not ours)
         return copy
 
+    def random(self, *args: Any, **kwargs: Any) -> Any:
+        """``Generator.random``: the draw parked radios make (spelled out, not looked up by
+        `__getattr__`, which builds a closure per call)."""
+        return self._unpark().random(*args, **kwargs)
+
     def __getattr__(self, name: str) -> Callable[..., Any]:
         if name.startswith("__"):
             raise AttributeError(name)
