@@ -73,18 +73,20 @@ class Superframe:
         return self.slot_time(self.slot_index(t) + 1)
 
 
-async def wait_until(t: float, loop: asyncio.AbstractEventLoop | None = None) -> None:
-    """Sleep until emulated time ``t`` exactly (``asyncio.sleep(t - now)`` can miss by a ulp).
+def wait_until(t: float, loop: asyncio.AbstractEventLoop | None = None) -> asyncio.Future[None]:
+    """Sleep until emulated time ``t`` exactly (``asyncio.sleep(t - now)`` can miss by a ulp):
+    ``await wait_until(t, loop)``. A future, not a coroutine: one object less per sleep.
 
     Firmware on the hot path passes its ``loop``: ``asyncio.get_running_loop()`` makes a
     ``getpid`` system call on every call in Python 3.11 (about 6% of a whole run)."""
     if loop is None:
         loop = asyncio.get_running_loop()
-    if t <= loop.time():
-        return
     future = loop.create_future()
-    loop.call_at(t, _wake, future)
-    await future
+    if t <= loop.time():
+        future.set_result(None)  # awaited, a done future does not suspend
+    else:
+        loop.call_at(t, _wake, future)
+    return future
 
 
 def _wake(future: asyncio.Future) -> None:

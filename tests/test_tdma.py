@@ -79,7 +79,10 @@ def test_wait_until_wakes_at_exactly_t(pass_loop):
 def test_a_cancelled_sleeper_stays_cancelled():
     async def main():
         loop = asyncio.get_running_loop()
-        task = loop.create_task(wait_until(10.0, loop))
+        async def sleeper():
+            await wait_until(10.0, loop)
+
+        task = loop.create_task(sleeper())
         await asyncio.sleep(1.0)
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
