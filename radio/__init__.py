@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from importlib.machinery import (
     EXTENSION_SUFFIXES,
@@ -48,20 +49,48 @@ def build_description() -> str:
 
 
 class _SourceOnly:
-    """A meta path finder that finds the modules of our packages in their .py files only."""
+    """A meta path finder for the modules of our packages: with ``DREMU_PURE`` set, from their
+    .py files only; otherwise it steps in only for an extension module older than its .py (a
+    source edited since the last install: the build is stale, so the .py runs, and a warning
+    says to reinstall), and leaves every other import to the usual finders."""
 
-    @staticmethod
+    pure = False
+
+    @classmethod
     def find_spec(
-        fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
+        cls, fullname: str, path: Sequence[str] | None, target: ModuleType | None = None
     ) -> ModuleSpec | None:
         if path is None or fullname.partition(".")[0] not in _PACKAGES:
             return None
         for entry in path:
             spec = FileFinder(entry, (SourceFileLoader, SOURCE_SUFFIXES)).find_spec(fullname)
-            if spec is not None and spec.loader is not None:
+            if spec is None or spec.loader is None or spec.origin is None:
+                continue
+            if cls.pure or stale_build(spec.origin):
                 return spec
+            return None
         return None
 
 
-if pure_requested() and _SourceOnly not in sys.meta_path:
+def stale_build(source: str) -> bool:
+    """Whether an extension module built from ``source`` sits beside it, older than it."""
+    stem = source.removesuffix(".py")
+    for suffix in EXTENSION_SUFFIXES:
+        try:
+            built = os.stat(stem + suffix).st_mtime
+        except OSError:
+            continue
+        if built < os.stat(source).st_mtime:
+            warnings.warn(
+                f"{stem + suffix} is older than {source}: running the .py (reinstall, "
+                f"`pip install -e .`, to compile it again)",
+                stacklevel=1,
+            )
+            return True
+        return False
+    return False
+
+
+_SourceOnly.pure = pure_requested()
+if _SourceOnly not in sys.meta_path:
     sys.meta_path.insert(0, _SourceOnly)

@@ -200,3 +200,25 @@ def test_without_a_working_compiler_the_install_is_pure_python(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     assert "radio/fec.py" in names and "radio/sun_fsk.py" in names
     assert not [n for n in names if n.endswith(tuple(EXTENSION_SUFFIXES))]
+
+
+def test_an_extension_module_older_than_its_source_is_stale(tmp_path):
+    """An edited .py beside its older build runs as Python (with a warning), so an edit is
+    never silently shadowed by the build of the source before it."""
+    import warnings
+
+    from radio import stale_build
+
+    source = tmp_path / "mod.py"
+    built = tmp_path / f"mod{EXTENSION_SUFFIXES[0]}"
+    source.write_text("x = 1\n")
+    assert not stale_build(str(source))  # no build beside it
+    built.write_bytes(b"")
+    os.utime(source, (1000, 1000))
+    os.utime(built, (2000, 2000))
+    assert not stale_build(str(source))  # built after the last edit
+    os.utime(source, (3000, 3000))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert stale_build(str(source))
+    assert "older than" in str(caught[0].message) and "pip install -e ." in str(caught[0].message)

@@ -79,6 +79,7 @@ def test_wait_until_wakes_at_exactly_t(pass_loop):
 def test_a_cancelled_sleeper_stays_cancelled():
     async def main():
         loop = asyncio.get_running_loop()
+
         async def sleeper():
             await wait_until(10.0, loop)
 
