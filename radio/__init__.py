@@ -48,7 +48,7 @@ def build_description() -> str:
     return f"compiled: {', '.join(compiled)}" if compiled else "pure Python"
 
 
-class _SourceOnly:
+class _SourceFirst:
     """A meta path finder for the modules of our packages: with ``DREMU_PURE`` set, from their
     .py files only; otherwise it steps in only for an extension module older than its .py (a
     source edited since the last install: the build is stale, so the .py runs, and a warning
@@ -91,6 +91,6 @@ def stale_build(source: str) -> bool:
     return False
 
 
-_SourceOnly.pure = pure_requested()
-if _SourceOnly not in sys.meta_path:
-    sys.meta_path.insert(0, _SourceOnly)
+_SourceFirst.pure = pure_requested()
+if _SourceFirst not in sys.meta_path:
+    sys.meta_path.insert(0, _SourceFirst)
