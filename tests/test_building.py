@@ -134,6 +134,18 @@ TWO_ROOMS = {
 
 
 @pytest.mark.virtual_time
+async def test_a_lone_labs_server_reads_the_runs_supply():
+    """One lab: its server is the top and reads the supply itself, the run's (which a paced
+    run's operator or a VTN may step), not the threshold behind its back."""
+    loop = asyncio.get_running_loop()
+    scenario = scenario_from_dict(TWO_ROOMS)
+    own = build_world(scenario, RandomStreams(1), None, loop, supply=lambda t: 123.0 + t)
+    assert own.controllers[0].supply(5.0) == 128.0
+    default = build_world(scenario, RandomStreams(1), None, loop)
+    assert default.controllers[0].supply(0.0) == building_threshold(scenario)(0.0)
+
+
+@pytest.mark.virtual_time
 async def test_a_far_meters_readings_reach_the_server_over_two_hops():
     loop = asyncio.get_running_loop()
     world = build_world(scenario_from_dict(TWO_ROOMS), RandomStreams(1), None, loop)

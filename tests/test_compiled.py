@@ -87,13 +87,15 @@ def run_python(code: str, *args: str, pure: bool) -> str:
 
 
 def built_modules() -> list[str]:
-    """The modules of radio and devices with an extension module next to their .py."""
+    """The modules of radio and devices with an extension module next to their .py, built
+    since the .py last changed (an older one is stale: the .py runs, `radio.stale_build`)."""
     return sorted(
         {
             ".".join(so.relative_to(ROOT).parts[:-1] + (so.name.partition(".")[0],))
             for package in ("radio", "devices")
             for suffix in EXTENSION_SUFFIXES
             for so in (ROOT / package).rglob(f"*{suffix}")
+            if so.stat().st_mtime >= so.with_name(so.name.partition(".")[0] + ".py").stat().st_mtime
         }
     )
 

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from conftest import refused
 
 from emu.cli import main
 
@@ -52,9 +53,7 @@ def test_ctrl_c_stops_a_live_run_and_closes_its_switches(tmp_path):
     assert summary["interrupted"] is True and summary["signal"] == "SIGINT"
     (event,) = [json.loads(x) for x in (out / "events.jsonl").read_text().splitlines()]
     assert event["kind"] == "user" and event["data"]["port"] == 0
-    for port in ports:
-        with socket.socket() as s:
-            assert s.connect_ex(("127.0.0.1", port)) != 0
+    assert all(refused(port) for port in ports)
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 from aiohttp import WSMsgType, web
@@ -26,6 +27,7 @@ from emu.live.controller import (
     parse_controllers,
     parse_limits,
     parse_masks,
+    reports_message,
 )
 from emu.live.threads import ServerThread
 from emu.record.results import read_table
@@ -40,6 +42,7 @@ from curtailment_controller import curtail as example_curtail  # noqa: E402
 from least_squares_controller import allocate as example_allocate  # noqa: E402
 
 from devices.algorithms import HouseState, allocate, curtail  # noqa: E402
+from devices.messages import Limit  # noqa: E402
 
 
 def test_controller_specs_are_checked():
@@ -122,12 +125,30 @@ def test_the_example_curtailment_is_the_built_in_one_bit_for_bit(
         ('{"type": "limits", "period": 3, "limits_w": [1, true]}', "True"),
         ('{"type": "limits", "period": 3, "limits_w": [1, 1e300]}', "1e+300"),
         ('{"type": "limits", "period": 3, "limits_w": [1, NaN]}', "nan"),
+        ('{"type": "limits", "period": 3, "limits_w": [1, Infinity]}', "inf"),
+        # A Limit carries a u32, whose top value means "none": a watt more does not fit.
+        ('{"type": "limits", "period": 3, "limits_w": [1, 4294967295]}', "4294967295"),
+        ('{"type": "limits", "period": 3, "limits_w": [1, 5e9]}', "5000000000"),
         (None, "text"),
     ],
 )
 def test_garbage_answers_are_named(text, reason):
     with pytest.raises(Garbage, match=reason.replace("+", r"\+")):
         parse_limits(text, "area/1/0", 3, 2)
+
+
+def test_reports_with_no_limit_anywhere_are_json():
+    """A child counted at its last limit, which was none ("last_limit" with silence), and no
+    limit above: null in the JSON, which has no infinity."""
+    node = SimpleNamespace(
+        name="area/1/0", period=3, loop=SimpleNamespace(time=lambda: 30.0), limit_w=math.inf,
+        children=[0, 1], consumed={0: 5.0, 1: 6.0}, demand={0: 7.0, 1: 8.0},
+        houses={0: 10, 1: 10}, reported={0: 10, 1: 9}, heard_period={0: 3, 1: 1},
+    )  # fmt: skip
+    text = json.dumps(reports_message(node, [math.inf, 12.5]), allow_nan=False)
+    children = json.loads(text)["children"]
+    assert json.loads(text)["limit_w"] is None
+    assert [c["counted_w"] for c in children] == [None, 12.5]
 
 
 def test_a_good_answer_is_its_limits():
@@ -182,6 +203,8 @@ def test_any_text_is_limits_or_garbage(text):
     except Garbage:
         return
     assert len(limits) == 1 and limits[0] >= 0
+    if limits[0] != math.inf:  # what the controller then sends down fits its message
+        Limit.of(0, 0, 0, limits[0]).encode()
 
 
 # -- runs ------------------------------------------------------------------------------------

@@ -13,7 +13,13 @@ from datetime import UTC, datetime, timedelta
 import pytest
 
 from emu.build.cluster import cluster_superframe
-from emu.live.openadr import Interval, OpenAdrVen, active_limit, limit_from_signal
+from emu.live.openadr import (
+    Interval,
+    OpenAdrVen,
+    active_limit,
+    limit_from_signal,
+    signal_rule,
+)
 from emu.record.results import read_table
 from emu.run import run_scenario
 from emu.run.attach import AttachError
@@ -48,6 +54,25 @@ LEVELS = (1.0, 0.9, 0.8, 0.7)
 def test_signals_map_to_limits(name, kind, payload, limit):
     got = limit_from_signal(name, kind, payload, 5e6, LEVELS)
     assert got == (pytest.approx(limit) if limit is not None else None)
+
+
+@pytest.mark.parametrize(
+    "name, kind, payload, read",
+    [
+        # a shed of 500 W is read whatever the supply, though on 1 W it would make no limit
+        ("LOAD_DISPATCH", "delta", -500, True),
+        ("LOAD_DISPATCH", "setpoint", -5, True),  # read, and refused when it applies
+        ("SIMPLE", "level", 4, False),
+        ("LOAD_CONTROL", "x-loadControlCapacity", 1.5, False),
+        ("ELECTRICITY_PRICE", "price", 0.3, False),
+        ("LOAD_DISPATCH", "setpoint", "4e6", False),
+    ],
+)
+def test_which_signals_the_ven_opts_in_to_does_not_depend_on_the_supply(name, kind, payload, read):
+    """The VEN opts in to an event by whether it reads the signal (`signal_rule`), not by the
+    limit it would make on some supply: a negative delta, the main use, is opted in to."""
+    assert (signal_rule(name, kind, payload) is not None) == read
+    assert limit_from_signal("LOAD_DISPATCH", "delta", -500, 1.0, LEVELS) is None
 
 
 def test_the_lowest_active_limit_holds_start_inclusive_end_exclusive():

@@ -158,7 +158,7 @@ async def test_a_request_after_the_run_ended_is_a_503():
 
 
 @pytest.mark.asyncio
-async def test_another_host_name_isrefused():
+async def test_another_host_name_is_refused():
     fake = FakeSwitch()
     client = await _client(fake)
     try:

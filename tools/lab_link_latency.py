@@ -66,7 +66,9 @@ class Clocked:
         return on_rpc
 
 
-def _ms(values: list[float], q: float) -> float:
+def _ms(values: list[float], q: float) -> float | None:
+    if not values:
+        return None  # nothing answered
     values = sorted(values)
     return round(1e3 * values[min(len(values) - 1, int(q * len(values)))], 2)
 

@@ -54,7 +54,7 @@ class PowerSwitch(Node):
         self.commands = 0  # Switch.Set requests that changed a relay
         self.notifications = 0
         # Outside observers of every NotifyStatus (a live run's WebSocket clients): called
-        # with (ts, port, changed fields). None in an ordinary run: it costs nothing.
+        # with (ts, port, changed fields). Empty in an ordinary run: it costs nothing.
         self.listeners: list[Callable[[float, int, dict[str, Any]], None]] = []
         # How its NotifyStatus frames reach its server: over the WLAN; None when a live
         # run's WebSocket to the server carries them (emu.live.server_links).

@@ -18,7 +18,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections import Counter
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -246,8 +246,11 @@ def build_building_world(
     loop: asyncio.AbstractEventLoop,
     *,
     only: Collection[int] | None = None,
+    supply: Callable[[float], float] | None = None,
 ) -> BuildingWorld:
-    """The labs ``only`` (all by default) of ``scenario``'s building on ``loop``."""
+    """The labs ``only`` (all by default) of ``scenario``'s building on ``loop``. ``supply(t)``:
+    the building's supply, which a lone lab's server reads itself (by default the threshold;
+    a paced run's operator or utility may change it: ``emu.run.supply``)."""
     building = scenario.building
     assert building is not None
     positions, clusters = plan_labs(building)
@@ -306,7 +309,8 @@ def build_building_world(
         scenario, positions, clusters, rooms, medium, [], [], [], [], recorder, frames, readings
     )
     for cluster in built:
-        _build_lab(world, streams, cluster, room_of, alone=len(clusters) == 1)
+        lone_supply = (supply or building_threshold(scenario)) if len(clusters) == 1 else None
+        _build_lab(world, streams, cluster, room_of, supply=lone_supply)
     return world
 
 
@@ -316,8 +320,10 @@ def _build_lab(
     cluster: Cluster,
     room_of: dict[int, Room],
     *,
-    alone: bool,
+    supply: Callable[[float], float] | None,
 ) -> None:
+    """One lab; ``supply``: the building's supply, for a lab alone (None: a central
+    controller above sets its limit)."""
     scenario, medium = world.scenario, world.medium
     building = scenario.building
     assert building is not None
@@ -415,7 +421,7 @@ def _build_lab(
         status_poll_s=wlan.status_poll_s,
         request_timeout_s=wlan.request_timeout_s,
         limit_w=initial_share(scenario),
-        supply=building_threshold(scenario) if alone else None,
+        supply=supply,
         on_reading=world.readings.on_reading,
         on_limit=world.recorder.set_cluster_limit,
     )

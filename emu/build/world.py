@@ -159,7 +159,7 @@ def build_world(
     operator may change it: ``emu.run.supply``).
     """
     if scenario.building is not None:
-        world = build_building_world(scenario, streams, results, loop, only=only)
+        world = build_building_world(scenario, streams, results, loop, only=only, supply=supply)
         if hierarchy:
             world.upper, world.backbone = build_hierarchy(
                 scenario, streams, loop, world.controllers, supply

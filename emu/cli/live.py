@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import threading
+import time
 
 import click
 
@@ -37,9 +37,9 @@ def vtn(events: str, host: str, port: int) -> None:
         fail(f"emu vtn: cannot serve on {host}:{port}: {error.strerror or error}")
     click.echo(f"VTN: {url}  (openadr.vtn_url in a scenario; {len(plan.events)} event(s))")
     shown = 0
-    stop = threading.Event()
     try:
-        while not stop.wait(1.0):
+        while True:
+            time.sleep(1.0)
             for ven_id, when, value in server.telemetry[shown:]:
                 click.echo(f"{when.isoformat(timespec='seconds')} {ven_id}: {value:.0f} W")
             shown = len(server.telemetry)

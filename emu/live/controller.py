@@ -38,11 +38,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import aiohttp
+from aiohttp import WSCloseCode
 
 from devices.algorithms import Curtailer, HouseState
 from devices.area_controller import AreaController
 from devices.building.server import LabServer
 from devices.cluster_controller import ClusterController
+from devices.messages import NO_CHILD_LIMIT
 from emu.live.threads import ServerThread
 from emu.run.attach import Attached, AttachError
 from emu.run.watch import Event
@@ -51,8 +53,6 @@ VERSION = 1
 NODE = re.compile(r"^(area/\d+/\d+|cluster/\d+)$")
 ANSWER_TIMEOUT_S = 10.0
 CONNECT_TIMEOUT_S = 5.0
-POLICY_VIOLATION = 1008  # RFC 6455: a message that violates the protocol
-GOING_AWAY = 1001
 
 
 def parse_controllers(specs: Iterable[str]) -> dict[str, str]:
@@ -66,7 +66,9 @@ def parse_controllers(specs: Iterable[str]) -> dict[str, str]:
                 f"area/1/0: the top) or cluster/K (cluster K's controller, a building's lab K)"
             )
         if not url.startswith(("ws://", "wss://", "http://", "https://")):
-            raise ValueError(f"{spec!r}: the URL must be ws:// (or wss://)")
+            raise ValueError(
+                f"{spec!r}: the URL must be ws:// or wss:// (http:// and https:// are taken as those)"
+            )
         if node in out:
             raise ValueError(f"{node} is given twice")
         out[node] = url
@@ -74,8 +76,8 @@ def parse_controllers(specs: Iterable[str]) -> dict[str, str]:
 
 
 def _w(value: float) -> float | None:
-    """Watts as JSON: no limit (infinite) is null."""
-    return None if value == math.inf else value
+    """Watts as JSON, as they are: no limit (infinite, or not a number) is null."""
+    return value if math.isfinite(value) else None
 
 
 Bottom = ClusterController | LabServer  # the bottom layer's controllers
@@ -118,9 +120,9 @@ def reports_message(node: AreaController, counted: list[float]) -> dict[str, Any
         "children": [
             {
                 "child": c,
-                "counted_w": w,
-                "consumed_w": node.consumed[c],
-                "demand_w": node.demand[c],
+                "counted_w": _w(w),  # (its last limit, with silence: "last_limit")
+                "consumed_w": _w(node.consumed[c]),
+                "demand_w": _w(node.demand[c]),
                 "houses": node.houses[c],
                 "reported": node.reported[c],
                 "heard_period": node.heard_period[c],
@@ -200,8 +202,16 @@ def parse_limits(text: Any, node: str, period: int, children: int) -> list[float
     for w in limits:
         if w is None:
             out.append(math.inf)
-        elif isinstance(w, bool) or not isinstance(w, int | float) or not 0 <= w < 1e15:
-            raise Garbage(f"limits_w: {w!r} is not a number of watts in [0, 1e15)")
+        elif (
+            isinstance(w, bool)
+            or not isinstance(w, int | float)
+            or not math.isfinite(w)
+            or not 0 <= round(w) < NO_CHILD_LIMIT
+        ):
+            raise Garbage(
+                f"limits_w: {w!r} is not a number of watts in [0, {NO_CHILD_LIMIT}) (a Limit's "
+                f"u32; null: none)"
+            )
         else:
             out.append(float(w))
     return out
@@ -316,13 +326,17 @@ class ExternalControllers:
         self.session = aiohttp.ClientSession()
         for name, link in self.links.items():
             try:
-                link.ws = await self.session.ws_connect(
-                    link.url, timeout=aiohttp.ClientWSTimeout(ws_close=2.0), heartbeat=None,
-                    max_msg_size=1 << 20,
+                link.ws = await asyncio.wait_for(
+                    self.session.ws_connect(
+                        link.url, timeout=aiohttp.ClientWSTimeout(ws_close=2.0), heartbeat=None,
+                        max_msg_size=1 << 20,
+                    ),
+                    CONNECT_TIMEOUT_S,
                 )  # fmt: skip
             except (aiohttp.ClientError, OSError, TimeoutError) as error:
                 raise OSError(
-                    f"cannot reach the controller of {name} at {link.url}: {error}"
+                    f"cannot reach the controller of {name} at {link.url}: "
+                    f"{error or f'no connection within {CONNECT_TIMEOUT_S:g} s'}"
                 ) from None
             await link.ws.send_json(hello_message(name, nodes[name]))
 
@@ -394,7 +408,7 @@ class ExternalControllers:
             await ws.send_str(json.dumps(message, allow_nan=False))
             reply = await ws.receive(timeout=self.answer_timeout_s)
         except TimeoutError:
-            await ws.close(code=POLICY_VIOLATION, message=b"no answer in time")
+            await ws.close(code=WSCloseCode.POLICY_VIOLATION, message=b"no answer in time")
             return f"no answer within {self.answer_timeout_s:g} s"
         except (aiohttp.ClientError, ConnectionError, RuntimeError) as error:
             return f"the connection failed: {error or type(error).__name__}"
@@ -404,7 +418,7 @@ class ExternalControllers:
         try:
             answer = parse(reply.data if reply.type == aiohttp.WSMsgType.TEXT else None)
         except Garbage as error:
-            await ws.close(code=POLICY_VIOLATION, message=str(error)[:120].encode())
+            await ws.close(code=WSCloseCode.POLICY_VIOLATION, message=str(error)[:120].encode())
             return f"garbage: {error}"
         link.exchanges += 1
         return answer
@@ -423,6 +437,6 @@ class ExternalControllers:
     async def _close(self) -> None:
         for link in self.links.values():
             if link.ws is not None and not link.ws.closed:
-                await link.ws.close(code=GOING_AWAY, message=b"the run has ended")
+                await link.ws.close(code=WSCloseCode.GOING_AWAY, message=b"the run has ended")
         if self.session is not None:
             await self.session.close()

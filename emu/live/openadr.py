@@ -62,40 +62,51 @@ def import_openleadr():
     return openleadr
 
 
-def limit_from_signal(
-    name: str, kind: str, payload: Any, scenario_w: float, simple_levels: tuple[float, ...]
-) -> float | None:
-    """The supply limit an event's signal asks for (W), or None for a signal we do not act
-    on or a payload that makes no limit (not a finite number, or a limit <= 0)."""
+Rule = Callable[[float, tuple[float, ...]], float]  # (scenario's supply W, SIMPLE levels) -> W
+
+
+def signal_rule(name: str, kind: str, payload: Any) -> Rule | None:
+    """How an event's signal makes a supply limit from the scenario's supply and the SIMPLE
+    levels, or None for a signal we do not act on (not a finite number, or a name, type or
+    value we do not read)."""
     if isinstance(payload, bool) or not isinstance(payload, int | float):
         return None
     value = float(payload)
     if not math.isfinite(value):
         return None
     name = name.upper()
-    limit: float | None = None
     if name == "LOAD_DISPATCH":
-        limit = {
-            "setpoint": value,
-            "delta": scenario_w + value,
-            "multiplier": scenario_w * value,
+        return {
+            "setpoint": lambda w, levels: value,
+            "delta": lambda w, levels: w + value,
+            "multiplier": lambda w, levels: w * value,
         }.get(kind)
-    elif name == "LOAD_CONTROL":
+    if name == "LOAD_CONTROL":
         if kind == "x-loadControlCapacity" and 0 < value <= 1:
-            limit = scenario_w * value
-        elif kind == "x-loadControlSetpoint":
-            limit = value
-    elif name == "SIMPLE" and kind == "level" and value in (0, 1, 2, 3):
-        limit = scenario_w * simple_levels[int(value)]
-    if limit is None or not math.isfinite(limit) or limit <= 0:
+            return lambda w, levels: w * value
+        if kind == "x-loadControlSetpoint":
+            return lambda w, levels: value
+    if name == "SIMPLE" and kind == "level" and value in (0, 1, 2, 3):
+        return lambda w, levels: w * levels[int(value)]
+    return None
+
+
+def limit_from_signal(
+    name: str, kind: str, payload: Any, scenario_w: float, simple_levels: tuple[float, ...]
+) -> float | None:
+    """The supply limit an event's signal asks for (W), or None for a signal we do not act
+    on or a payload that makes no limit here (a limit <= 0: a delta below the supply)."""
+    rule = signal_rule(name, kind, payload)
+    if rule is None:
         return None
-    return limit
+    limit = rule(scenario_w, simple_levels)
+    return limit if math.isfinite(limit) and limit > 0 else None
 
 
 @dataclass(frozen=True)
 class Interval:
-    """One interval of an event's signal, on the wall clock, and the limit it asks for
-    (None: the scenario's supply times what the signal says, computed when it applies)."""
+    """One interval of an event's signal, on the wall clock; the limit it asks for is made
+    when it applies, from the supply then (`limit_from_signal`)."""
 
     event_id: str
     start: datetime
@@ -157,8 +168,6 @@ class OpenAdrVen:
         self.thread = ServerThread(name="emu-ven")  # a loop for openleadr, serving nothing
         self.client: Any = None
         self.events: dict[str, list[Interval]] = {}  # by event id (on the VEN's loop)
-        self.telemetry_w = 0.0  # the consumption now (written on the run's thread)
-        self.reports_sent = 0
         self.applied: float | None = None  # the limit in force from the VTN (None: none)
         self.reachable = True
         self.run: Attached | None = None
@@ -181,7 +190,6 @@ class OpenAdrVen:
         for name in ("openleadr", "apscheduler"):  # we report what matters (events)
             logging.getLogger(name).setLevel(logging.CRITICAL)
         self.run = run
-        self._meter(run)
         self.thread.start(lambda: [])
         try:
             self.thread.call(self._register()).result(REGISTER_TIMEOUT_S + 5)
@@ -193,18 +201,6 @@ class OpenAdrVen:
                 f"openadr: VEN {self.client.ven_id!r} registered with {self.settings.vtn_url} "
                 f"(polls every {self.client.poll_frequency.total_seconds():g} s)"
             )
-
-    def _meter(self, run: Attached) -> None:
-        """The consumption of the whole network, read every emulated second on the run's loop
-        (the telemetry reports read the last value)."""
-        loop, recorder = run.loop, run.world.recorder  # type: ignore[union-attr]
-        assert loop is not None
-
-        def read(k: int) -> None:
-            self.telemetry_w = sum(recorder.clusters[c].consumed_w for c in recorder.own)
-            loop.call_at(k + 1.0, read, k + 1)
-
-        loop.call_soon(read, int(loop.time()))
 
     async def _register(self) -> None:
         OpenADRClient = import_openleadr().OpenADRClient  # noqa: N806 - the class
@@ -243,17 +239,16 @@ class OpenAdrVen:
     # -- on the VEN's loop ----------------------------------------------------------------
 
     def _report(self) -> float:
-        self.reports_sent += 1
-        return round(self.telemetry_w, 1)
+        """The network's consumption now (W): the power recorder's total, which a paced run's
+        one shard keeps for every house (a float read across threads: whole, if a moment
+        old)."""
+        assert self.run is not None and self.run.world is not None
+        return round(self.run.world.recorder.total.consumed_w, 1)
 
     async def _on_event(self, event: dict[str, Any]) -> str:
         intervals = intervals_of(event)
-        scenario_w = 1.0  # (only whether the signal makes a limit matters here)
-        acted = [
-            i
-            for i in intervals
-            if limit_from_signal(i.name, i.kind, i.payload, scenario_w, (1.0,) * 4) is not None
-        ]
+        # Whether we read the signal; the limit it makes depends on the supply when it applies.
+        acted = [i for i in intervals if signal_rule(i.name, i.kind, i.payload) is not None]
         event_id = event.get("event_descriptor", {}).get("event_id", "?")
         self.events[event_id] = acted
         return "optIn" if acted or not intervals else "optOut"

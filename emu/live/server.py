@@ -26,7 +26,7 @@ from typing import Any, Protocol
 from aiohttp import WSMsgType, web
 
 from emu.live.schema import hello_json
-from emu.live.threads import ServerThread, is_loopback
+from emu.live.threads import ServerThread, is_loopback, request_is_loopback, url_host
 from emu.run.watch import Action
 
 STATIC = Path(__file__).parent / "static"
@@ -77,10 +77,8 @@ def make_app(
 
     @web.middleware
     async def hosts(request: web.Request, handler):
-        if loopback_only:
-            host = (request.host or "").rsplit(":", 1)[0].strip("[]")
-            if not is_loopback(host):
-                raise _error(web.HTTPForbidden, f"host {host!r} is not served here")
+        if loopback_only and not request_is_loopback(request):
+            raise _error(web.HTTPForbidden, f"host {request.host!r} is not served here")
         return await handler(request)
 
     app = web.Application(middlewares=[_errors, hosts], client_max_size=MAX_BODY)
@@ -296,8 +294,7 @@ class DashboardThread:
 
     @property
     def url(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"http://{host}:{self.port}/"
+        return f"http://{url_host(self.host)}:{self.port}/"
 
     def start(self) -> str:
         for s in self.sources:

@@ -25,9 +25,9 @@ import asyncio
 import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import aiohttp
+from aiohttp import WSCloseCode
 
 from devices.building.server import LabServer
 from devices.building.switch import PowerSwitch
@@ -40,7 +40,6 @@ from emu.run.watch import Event
 RECONNECTS = 5  # attempts to open a lost link again, before it is given up
 RETRY_S = 0.5  # wall seconds before the first attempt; each next waits twice as long
 CONNECT_TIMEOUT_S = 5.0  # wall seconds to open a link (connect and upgrade)
-GOING_AWAY = 1001  # RFC 6455: the run is over
 
 
 @dataclass(eq=False)
@@ -61,15 +60,13 @@ class Link:
 
 
 def links_of(
-    servers: Sequence[Any], switches: Sequence[PowerSwitch], urls: Sequence[str]
+    servers: Sequence[LabServer], switches: Sequence[PowerSwitch], urls: Sequence[str]
 ) -> list[Link]:
     """A link from every lab server to each of its switches (switch i at ``urls[i]``): a
     server's switch j is the one of its lab (``server_name``) at its station j."""
     index = {(s.server_name, s.station.address): i for i, s in enumerate(switches)}
     out = []
     for server in servers:
-        if not isinstance(server, LabServer):
-            continue
         for j, info in enumerate(server.switches):
             i = index[(server.rpc_name, info.station)]
             out.append(Link(server, j, switches[i].state.name, urls[i]))
@@ -113,7 +110,7 @@ class ServerLinks:
         for link in links:
             by_server.setdefault(link.server, []).append(link)
         for server, own in by_server.items():
-            server.send_rpc = self._sender(sorted(own, key=lambda link: link.j))
+            server.send_rpc = self._sender(own)  # (links_of makes them in j order)
 
     async def _open_all(self) -> None:
         self.session = aiohttp.ClientSession()
@@ -248,10 +245,8 @@ class ServerLinks:
 
     def stop(self) -> None:
         """The run is ending (on the run's thread): the servers' frames go nowhere from now
-        on, and a link that closes is not lost."""
+        on (`_sender` drops them), and a link that closes is not lost."""
         self.closing = True
-        for link in self.links:
-            link.server.send_rpc = _nowhere
 
     def close(self) -> None:
         """Close every link (on the run's thread)."""
@@ -267,11 +262,7 @@ class ServerLinks:
         self.tasks.clear()
         for link in self.links:
             if link.ws is not None and not link.ws.closed:
-                await link.ws.close(code=GOING_AWAY, message=b"the run has ended")
+                await link.ws.close(code=WSCloseCode.GOING_AWAY, message=b"the run has ended")
         if self.session is not None:
             await self.session.close()
             self.session = None
-
-
-def _nowhere(j: int, payload: bytes) -> None:
-    """A server's ``send_rpc`` once the run is over: the frame is lost."""

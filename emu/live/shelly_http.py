@@ -29,7 +29,7 @@ import logging
 from collections.abc import Awaitable, Callable, Mapping
 from typing import Any
 
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from devices.building.shelly import (
     INVALID_REQUEST,
@@ -39,7 +39,7 @@ from devices.building.shelly import (
     SwitchState,
     notify_status,
 )
-from emu.live.threads import is_loopback
+from emu.live.threads import request_is_loopback
 
 log = logging.getLogger("emu.live.switches")
 HTTP_SRC = "http"  # the "src" of a request made of a URL (GET or POST /rpc/<Method>)
@@ -119,14 +119,11 @@ class Endpoint:
                 queue.put_nowait(frame)
             except asyncio.QueueFull:  # too slow: closed (None)
                 del self.clients[queue]
-                queue.get_nowait()
-                queue.put_nowait(None)
+                _put(queue, None)
 
     def close_clients(self) -> None:
         for queue in list(self.clients):
-            if queue.full():
-                queue.get_nowait()
-            queue.put_nowait(None)
+            _put(queue, None)
         self.clients.clear()
 
 
@@ -136,12 +133,11 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
 
     @web.middleware
     async def guard(request: web.Request, handler):
-        if loopback_only:
-            host = (request.host or "").rsplit(":", 1)[0].strip("[]")
-            if not is_loopback(host):
-                return web.json_response(
-                    {"code": 403, "message": f"host {host!r} is not served here"}, status=403
-                )
+        if loopback_only and not request_is_loopback(request):
+            return web.json_response(
+                {"code": 403, "message": f"host {request.host!r} is not served here"},
+                status=403,
+            )
         try:
             return await handler(request)
         except web.HTTPException as error:
@@ -228,7 +224,7 @@ def make_switch_app(endpoint: Endpoint, *, loopback_only: bool = True) -> web.Ap
                 try:
                     response = await endpoint.call(payload, "WS_in", not lab)
                 except RunEnded:
-                    await ws.close(code=1001, message=b"the run has ended")
+                    await ws.close(code=WSCloseCode.GOING_AWAY, message=b"the run has ended")
                     break
                 if response is not None:
                     _put(queue, response)
@@ -266,7 +262,7 @@ async def _send(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:
         frame = await queue.get()
         if frame is None or ws.closed:
             if not ws.closed:
-                await ws.close(code=1001, message=b"closing")
+                await ws.close(code=WSCloseCode.GOING_AWAY, message=b"closing")
             return
         try:
             await ws.send_str(frame.decode())

@@ -28,7 +28,7 @@ from devices.building.switch import PowerSwitch
 from emu.kernel import VirtualTimeLoop
 from emu.live.server_links import ServerLinks, links_of
 from emu.live.shelly_http import Endpoint, RunEnded, make_switch_app
-from emu.live.threads import ServerThread, is_loopback
+from emu.live.threads import ServerThread, is_loopback, url_host
 from emu.run.attach import Attached, AttachError
 from emu.run.watch import Event
 from emu.scenario import Scenario
@@ -64,6 +64,7 @@ class LiveSwitches:
         self.loop: VirtualTimeLoop | None = None
         self.record: Callable[[Event], None] = lambda event: None
         self.attached = False
+        self.notifiers: list[Callable[[float, int, dict[str, Any]], None]] = []
         self.waiting: set[Future] = set()  # requests handed to the run's loop, not answered
 
     # -- the attachment -------------------------------------------------------------------
@@ -76,12 +77,16 @@ class LiveSwitches:
         self.attached = True
         if self.switches:
             self._serve()
-        self.devices = device_table(run.scenario, self.switches, self.host, self.ports)
-        if self.switches and self.lab_link == "http":
-            self._link_servers(getattr(run.world, "controllers", []))
-        Path(run.results, "devices.json").write_text(
-            json.dumps({"host": self.host, "devices": self.devices}, indent=1) + "\n"
-        )
+        try:  # the ports are bound now: a failure from here on closes them again
+            self.devices = device_table(run.scenario, self.switches, self.host, self.ports)
+            if self.switches and self.lab_link == "http":
+                self._link_servers(getattr(run.world, "controllers", []))
+            Path(run.results, "devices.json").write_text(
+                json.dumps({"host": self.host, "devices": self.devices}, indent=1) + "\n"
+            )
+        except BaseException:
+            self.detach()
+            raise
         if self.announce is not None:
             if not self.devices:
                 self.announce("--live: no switches to serve (the scenario has no building)")
@@ -115,21 +120,16 @@ class LiveSwitches:
             ) from None
         self.server = server
         for switch, endpoint in zip(self.switches, self.endpoints, strict=True):
-            switch.listeners.append(self._notifier(endpoint))
+            self.notifiers.append(self._notifier(endpoint))
+            switch.listeners.append(self.notifiers[-1])
 
     def _link_servers(self, servers: list) -> None:
         """The lab servers' RPC over WebSockets to the switches' ports, not the WLAN."""
         assert self.server is not None and self.loop is not None
         host = {"0.0.0.0": "127.0.0.1", "::": "::1", "": "127.0.0.1"}.get(self.host, self.host)
-        shown = f"[{host}]" if ":" in host else host
+        shown = url_host(host)
         links = ServerLinks(self.server, self.secret, self.loop, self.record)
-        try:
-            links.open(
-                links_of(servers, self.switches, [f"ws://{shown}:{p}/rpc" for p in self.ports])
-            )
-        except AttachError:
-            self.detach()
-            raise
+        links.open(links_of(servers, self.switches, [f"ws://{shown}:{p}/rpc" for p in self.ports]))
         self.links = links
         for switch in self.switches:
             switch.notify_server = None  # the WebSocket notifies the server
@@ -143,8 +143,9 @@ class LiveSwitches:
                 future.set_exception(RunEnded())
         if self.links is not None:
             self.links.close()
-        for switch in self.switches:
-            switch.listeners.clear()
+        for switch, notifier in zip(self.switches, self.notifiers, strict=False):
+            switch.listeners.remove(notifier)  # ours only: the hook is public
+        self.notifiers = []
         if self.server is not None:
             self.server.stop(linger_s=0.1)
             self.server = None
@@ -175,8 +176,8 @@ class LiveSwitches:
     def _apply(self, j: int, payload: bytes, source: str, user: bool, future: Future) -> None:
         """On the run's loop: the switch's firmware answers; a relay a user's request
         switched is an event (the lab server's own commands are not: they are the run's)."""
-        if future.done():
-            return
+        if future.done() or not future.set_running_or_notify_cancel():
+            return  # answered at detach, or the HTTP side gave up waiting (cancelled)
         if not self.attached:
             future.set_exception(RunEnded())
             return
@@ -226,7 +227,7 @@ def device_table(
             for room in lab.rooms:
                 for sw in room.switches:
                     where[sw.name] = (lab.name, room.name, sw)
-    shown = f"[{host}]" if ":" in host else host
+    shown = url_host(host)
     out = []
     for j, (switch, port) in enumerate(zip(switches, ports, strict=True)):
         lab, room, spec = where[switch.state.name]

@@ -31,6 +31,16 @@ def is_loopback(host: str) -> bool:
         return False
 
 
+def request_is_loopback(request: web.Request) -> bool:
+    """Whether a request's Host names loopback (``[::1]`` with or without a port too)."""
+    return is_loopback(request.url.host or "")
+
+
+def url_host(host: str) -> str:
+    """``host`` as it stands in a URL: an IPv6 address in brackets."""
+    return f"[{host}]" if ":" in host else host
+
+
 class ServerThread:
     """Applications on ``host``, each on its port (0: any free one), on a loop in a thread."""
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from pydantic import Field, ValidationError, model_validator
 
-from emu.live.threads import ServerThread
+from emu.live.threads import ServerThread, url_host
 from emu.scenario.base import Section
 
 PATH_PREFIX = "/OpenADR2/Simple/2.0b"
@@ -85,7 +85,7 @@ class Vtn:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}{PATH_PREFIX}"
+        return f"http://{url_host(self.host)}:{self.port}{PATH_PREFIX}"
 
     def start(self) -> str:
         logging.getLogger("openleadr").setLevel(logging.ERROR)

@@ -25,11 +25,8 @@ class SupplyPlan:
         return next(((s, w) for s, w in reversed(self.steps) if s <= t), None)
 
     def total_w(self, t: float) -> float:
-        steps = self.steps
-        if not steps or t < steps[0][0]:
-            return self._scenario_supply(t)
-        w = next(w for s, w in reversed(steps) if s <= t)
-        return self._scenario_supply(t) if w is None else w
+        step = self._step_at(t)
+        return self._scenario_supply(t) if step is None or step[1] is None else step[1]
 
     def scenario_w(self, t: float) -> float:
         """The scenario's own supply at ``t``, whatever the steps from outside."""
