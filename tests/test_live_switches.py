@@ -368,3 +368,16 @@ def test_switches_need_a_paced_run(tmp_path):
             scenario_from_dict({**BUILDING, "duration_s": 5.0}), tmp_path / "r",
             attachments=[LiveSwitches("127.0.0.1", 0)],
         )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "host, loopback",
+    [("127.0.0.1:8800", True), ("localhost", True), ("[::1]", True), ("[::1]:8800", True),
+     ("example.com:8800", False), ("10.0.0.1", False)],
+)  # fmt: skip
+def test_a_requests_host_names_loopback_with_or_without_a_port(host, loopback):
+    from aiohttp.test_utils import make_mocked_request
+
+    from emu.live.threads import request_is_loopback
+
+    assert request_is_loopback(make_mocked_request("GET", "/", headers={"Host": host})) is loopback
