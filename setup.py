@@ -23,6 +23,7 @@ from setuptools.command.build_ext import build_ext
 COMPILED = [
     "radio/fec.py",
     "radio/sun_fsk.py",
+    "radio/medium.py",
 ]
 
 

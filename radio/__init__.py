@@ -73,20 +73,26 @@ class _SourceFirst:
 
 
 def stale_build(source: str) -> bool:
-    """Whether an extension module built from ``source`` sits beside it, older than it."""
+    """Whether an extension module built from ``source`` sits beside it, older than it or
+    than the .pxd that declares its C types."""
     stem = source.removesuffix(".py")
     for suffix in EXTENSION_SUFFIXES:
         try:
             built = os.stat(stem + suffix).st_mtime
         except OSError:
             continue
-        if built < os.stat(source).st_mtime:
-            warnings.warn(
-                f"{stem + suffix} is older than {source}: running the .py (reinstall, "
-                f"`pip install -e .`, to compile it again)",
-                stacklevel=1,
-            )
-            return True
+        for edited in (source, stem + ".pxd"):
+            try:
+                newer = built < os.stat(edited).st_mtime
+            except OSError:  # no .pxd: the .py is the whole source
+                continue
+            if newer:
+                warnings.warn(
+                    f"{stem + suffix} is older than {edited}: running the .py (reinstall, "
+                    f"`pip install -e .`, to compile it again)",
+                    stacklevel=1,
+                )
+                return True
         return False
     return False
 

@@ -37,7 +37,6 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -65,34 +64,73 @@ from radio.sun_fsk import flip_error_bits
 BROADCAST = 0xFFFF
 
 
-@dataclass(slots=True)
 class Transmission:
     """One frame on the air."""
 
-    sender: Radio
-    channel: int
-    start: float
-    end: float
-    bits: bytes
-    nbits: int
-    dst: int  # the intended receiver's address, for accounting (receivers decode for real)
-    kind: str  # a label for logs and traces (e.g. the DR message type)
+    __slots__ = ("sender", "channel", "start", "end", "bits", "nbits", "dst", "kind")
+
+    def __init__(
+        self,
+        sender: Radio,
+        channel: int,
+        start: float,
+        end: float,
+        bits: bytes,
+        nbits: int,
+        dst: int,  # the intended receiver's address, for accounting (receivers decode for real)
+        kind: str,  # a label for logs and traces (e.g. the DR message type)
+    ) -> None:
+        self.sender = sender
+        self.channel = channel
+        self.start = start
+        self.end = end
+        self.bits = bits
+        self.nbits = nbits
+        self.dst = dst
+        self.kind = kind
+
+    def __repr__(self) -> str:
+        return (
+            f"Transmission({self.sender!r}, ch{self.channel}, {self.start!r}..{self.end!r}, "
+            f"{self.nbits} bits, dst={self.dst:#06x}, {self.kind!r})"
+        )
 
 
-@dataclass(slots=True)
 class FrameEvent:
     """What became of one transmission at one receiver (for recorders and traces).
 
     Every radio listening on the channel tries to receive every frame, so most events of a
     busy channel may be of radios the frame was not sent to: those are ``overheard``, and what
-    became of the frame is counted at its addressed receiver only."""
+    became of the frame is counted at its addressed receiver only.
 
-    tx: Transmission
-    receiver: Radio | None  # None: the intended receiver does not exist
-    outcome: str  # "ok", or why it was lost: "fcs", "fec", "sfd", "phr", "half-duplex", "rx-off"...
-    rss_dbm: float
-    sinr_db: float  # NaN where none was measured (half-duplex, rx-off)
-    mpdu: bytes | None  # as decoded (with a wrong FCS when outcome == "fcs")
+    ``receiver`` is None when the intended receiver does not exist; ``outcome`` is "ok", or
+    why the frame was lost ("fcs", "fec", "sfd", "phr", "half-duplex", "rx-off"...);
+    ``sinr_db`` is NaN where none was measured (half-duplex, rx-off); ``mpdu`` is the frame
+    as decoded (with a wrong FCS when the outcome is "fcs")."""
+
+    __slots__ = ("tx", "receiver", "outcome", "rss_dbm", "sinr_db", "mpdu")
+
+    def __init__(
+        self,
+        tx: Transmission,
+        receiver: Radio | None,
+        outcome: str,
+        rss_dbm: float,
+        sinr_db: float,
+        mpdu: bytes | None,
+    ) -> None:
+        self.tx = tx
+        self.receiver = receiver
+        self.outcome = outcome
+        self.rss_dbm = rss_dbm
+        self.sinr_db = sinr_db
+        self.mpdu = mpdu
+
+    def __repr__(self) -> str:
+        return (
+            f"FrameEvent({self.tx!r}, {self.receiver!r}, {self.outcome!r}, "
+            f"rss_dbm={self.rss_dbm!r}, sinr_db={self.sinr_db!r})"
+        )
 
     @property
     def overheard(self) -> bool:

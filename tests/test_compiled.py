@@ -110,12 +110,14 @@ def test_the_pure_switch_imports_every_module_from_its_source():
     got = json.loads(
         run_python(
             "import json, radio, radio.fec, radio.sun_fsk, radio.medium, devices.home_gateway;"
-            "print(json.dumps([radio.compiled_modules(), radio.fec.__file__, radio.sun_fsk.__file__]))",
+            "print(json.dumps([radio.compiled_modules(), radio.fec.__file__, radio.sun_fsk.__file__,"
+            " radio.medium.__file__]))",
             pure=True,
         )
     )
     assert got[0] == []
     assert got[1].endswith("fec.py") and got[2].endswith("sun_fsk.py")
+    assert got[3].endswith("medium.py")
 
 
 @needs_build
@@ -224,3 +226,58 @@ def test_an_extension_module_older_than_its_source_is_stale(tmp_path):
         warnings.simplefilter("always")
         assert stale_build(str(source))
     assert "older than" in str(caught[0].message) and "pip install -e ." in str(caught[0].message)
+    os.utime(source, (1000, 1000))
+    declarations = tmp_path / "mod.pxd"  # the C types of a build are part of its source
+    declarations.write_text("cdef class A:\n    cdef public double x\n")
+    os.utime(declarations, (1500, 1500))
+    assert not stale_build(str(source))
+    os.utime(declarations, (3000, 3000))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert stale_build(str(source))
+    assert "older than" in str(caught[0].message) and "mod.pxd" in str(caught[0].message)
+
+
+def declared_fields(pxd: Path) -> dict[str, list[str]]:
+    """The C fields of each extension type an augmenting .pxd declares, in order."""
+    fields: dict[str, list[str]] = {}
+    current = None
+    for line in pxd.read_text().splitlines():
+        words = line.split("#")[0].split()
+        if words[:2] == ["cdef", "class"] and line.rstrip().endswith(":"):
+            current = fields.setdefault(words[2].rstrip(":"), [])
+        elif current is not None and words[:2] == ["cdef", "public"]:
+            current += [name.strip(",") for name in words[3:]]
+        elif words and not line.startswith(" "):
+            current = None
+    return fields
+
+
+def test_the_medium_declarations_match_its_classes():
+    """radio/medium.pxd declares, as C fields of its extension types, exactly the attributes
+    the .py gives those classes (their __slots__, and what Medium.__init__ sets): a field
+    missing there would be an AttributeError compiled, and one too many is dead."""
+    import ast
+
+    from radio import medium
+
+    fields = declared_fields(ROOT / "radio/medium.pxd")
+    assert set(fields) == {"Transmission", "FrameEvent", "Radio", "Medium"}
+    for name in ("Transmission", "FrameEvent", "Radio"):
+        assert sorted(fields[name]) == sorted(getattr(medium, name).__slots__), name
+    tree = ast.parse((ROOT / "radio/medium.py").read_text())
+    (init,) = [
+        node
+        for cls in tree.body
+        if isinstance(cls, ast.ClassDef) and cls.name == "Medium"
+        for node in cls.body
+        if isinstance(node, ast.FunctionDef) and node.name == "__init__"
+    ]
+    assigned = {
+        target.attr
+        for node in ast.walk(init)
+        if isinstance(node, ast.Assign | ast.AnnAssign)
+        for target in (node.targets if isinstance(node, ast.Assign) else [node.target])
+        if isinstance(target, ast.Attribute)
+    }
+    assert sorted(fields["Medium"]) == sorted(assigned)
