@@ -24,6 +24,7 @@ COMPILED = [
     "radio/fec.py",
     "radio/sun_fsk.py",
     "radio/medium.py",
+    "radio/error_model.py",
 ]
 
 

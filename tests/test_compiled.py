@@ -253,31 +253,52 @@ def declared_fields(pxd: Path) -> dict[str, list[str]]:
     return fields
 
 
-def test_the_medium_declarations_match_its_classes():
-    """radio/medium.pxd declares, as C fields of its extension types, exactly the attributes
-    the .py gives those classes (their __slots__, and what Medium.__init__ sets): a field
-    missing there would be an AttributeError compiled, and one too many is dead."""
+DECLARATIONS = sorted((ROOT / "radio").glob("*.pxd"))
+
+
+def assigned_in_init(source: Path, name: str) -> set[str]:
+    """The attributes ``name.__init__`` in ``source`` assigns on self."""
     import ast
 
-    from radio import medium
-
-    fields = declared_fields(ROOT / "radio/medium.pxd")
-    assert set(fields) == {"Transmission", "FrameEvent", "Radio", "Medium"}
-    for name in ("Transmission", "FrameEvent", "Radio"):
-        assert sorted(fields[name]) == sorted(getattr(medium, name).__slots__), name
-    tree = ast.parse((ROOT / "radio/medium.py").read_text())
+    tree = ast.parse(source.read_text())
     (init,) = [
         node
         for cls in tree.body
-        if isinstance(cls, ast.ClassDef) and cls.name == "Medium"
+        if isinstance(cls, ast.ClassDef) and cls.name == name
         for node in cls.body
         if isinstance(node, ast.FunctionDef) and node.name == "__init__"
     ]
-    assigned = {
+    return {
         target.attr
         for node in ast.walk(init)
         if isinstance(node, ast.Assign | ast.AnnAssign)
         for target in (node.targets if isinstance(node, ast.Assign) else [node.target])
+        for target in (target.elts if isinstance(target, ast.Tuple) else [target])
         if isinstance(target, ast.Attribute)
     }
-    assert sorted(fields["Medium"]) == sorted(assigned)
+
+
+@pytest.mark.parametrize("pxd", DECLARATIONS, ids=lambda p: p.name)
+def test_declarations_match_their_classes(pxd):
+    """An augmenting .pxd declares, as C fields of its extension types, exactly the attributes
+    the .py gives those classes (their __slots__, or what their __init__ sets): a field
+    missing there would be an AttributeError compiled only, and one too many is dead."""
+    import importlib
+
+    module = importlib.import_module(f"radio.{pxd.stem}")
+    fields = declared_fields(pxd)
+    assert fields, f"{pxd.name} declares no extension type"
+    for name, declared in fields.items():
+        cls = getattr(module, name)
+        if "__slots__" in vars(cls):
+            expected = set(cls.__slots__)
+        else:
+            expected = assigned_in_init(pxd.with_suffix(".py"), name)
+        assert sorted(declared) == sorted(expected), f"{pxd.name}: {name}"
+
+
+def test_every_declared_module_is_compiled():
+    """A .pxd is read only when its module is compiled: each belongs to one setup.py lists."""
+    setup = (ROOT / "setup.py").read_text()
+    for pxd in DECLARATIONS:
+        assert f'"radio/{pxd.stem}.py",' in setup, pxd.name
