@@ -224,9 +224,10 @@ class ClusterController(Node):
         """Count each house never heard from at the mean demand of the houses heard."""
         if self.unheard != "estimate" or not self.unheard_houses or not self.heard:
             return
-        heard = self.heard
-        demand = sum(self.states[h].demand_w for h in heard) / len(heard)
-        consumed = sum(self.consumed[h] for h in heard) / len(heard)
+        heard, states, consumed_w = self.heard, self.states, self.consumed
+        # (list comprehensions, not generators: once a period over every house heard)
+        demand = sum([states[h].demand_w for h in heard]) / len(heard)
+        consumed = sum([consumed_w[h] for h in heard]) / len(heard)
         for house in sorted(self.unheard_houses):
             state = HouseState(house, demand)  # no curtailable load: nothing to command
             self.states[house] = state
@@ -292,10 +293,12 @@ class ClusterController(Node):
         self.heard_last_period, self.heard_this_period = self.heard_this_period, set()
         if self.uplink is None:
             return
+        states = self.states.values()
         consumed = sum(self.consumed.values())
-        demand = sum(s.demand_w for s in self.states.values())
+        demand = sum([s.demand_w for s in states])
+        # each house's demanded loads summed first, then the houses (the order of the sums)
         curtailable = sum(
-            sum(s.loads_w[i] for i, d in enumerate(s.demanded) if d) for s in self.states.values()
+            [sum([p for p, d in zip(s.loads_w, s.demanded) if d]) for s in states]  # noqa: B905
         )
         report = AggregateReport(
             self.cluster,

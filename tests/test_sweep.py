@@ -344,7 +344,7 @@ def test_dask_cluster_gives_the_same_index_as_the_pool(pool_sweep, tmp_path):
         distributed.Client(cluster) as client,
     ):
         records = run_sweep(sweep, tmp_path / "dask", executor=client.get_executor(pure=False))
-    assert [r.status for r in records] == ["ok"] * 4
+    assert [r.status for r in records] == ["ok"] * 4, [r.error for r in records]
     # The pool's index may be that of a re-run by now: its runs then read "skipped".
     pool_rows = [
         {**r, "status": "ok" if r["status"] == "skipped" else r["status"]}
