@@ -3,10 +3,11 @@
 Everything else about the package is in pyproject.toml. ``pip install -e .`` (or ``.[test]``)
 compiles the modules of ``COMPILED`` with Cython in pure-Python mode (the .py is the only
 source of logic; a .pxd beside it, as ``radio/medium.pxd``, only declares C types for it) and
-puts each extension module next to its .py, where it takes precedence on import. If that cannot be done (no C compiler, a failed build) or
-``DREMU_PURE=1`` is set, the install is pure Python, with one line that says why (shown by
-``pip install -v``). Both paths give the same bytes (tests/test_compiled.py);
-``radio.compiled_modules()`` tells which one runs. docs/performance.md, "Compiled path".
+puts each extension module next to its .py, where it takes precedence on import. If that
+cannot be done (no C compiler, a failed build) or ``DREMU_PURE=1`` is set, the install is pure
+Python, with one line that says why (shown by ``pip install -v``). Both paths give the same
+bytes (tests/test_compiled.py); ``radio.compiled_modules()`` tells which one runs.
+docs/performance.md, "Compiled path".
 """
 
 from __future__ import annotations

@@ -110,8 +110,8 @@ def test_the_pure_switch_imports_every_module_from_its_source():
     got = json.loads(
         run_python(
             "import json, radio, radio.fec, radio.sun_fsk, radio.medium, devices.home_gateway;"
-            "print(json.dumps([radio.compiled_modules(), radio.fec.__file__, radio.sun_fsk.__file__,"
-            " radio.medium.__file__]))",
+            "print(json.dumps([radio.compiled_modules(), radio.fec.__file__,"
+            " radio.sun_fsk.__file__, radio.medium.__file__]))",
             pure=True,
         )
     )
